@@ -1,0 +1,235 @@
+"""Every setting of holonav_jax, as frozen dataclasses.
+
+Two kinds of settings live here:
+
+* **static** settings change an array shape (map size, beam count, obstacle maxima, pool size). They are
+  part of the hashable `EnvConfig` that is closed over by jitted code; changing one recompiles.
+* **numbers** (the stage table, reward weights, robot limits, crowd speeds) are copied into `EnvParams`
+  (a pytree of arrays, see `env.py`) by `EnvConfig.to_params`; changing them does not recompile.
+
+Sources of the defaults are given next to each field: "paper" = Kästner et al., "arena" = the public
+arena-rosnav code, "chosen" = our choice where both are silent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping
+
+NUM_STAGES = 7
+
+# Map kinds of the stage table.
+OUTDOOR, INDOOR, MIXED = 0, 1, 2
+MAP_KIND_NAMES = {OUTDOOR: "outdoor", INDOOR: "indoor", MIXED: "mixed"}
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotConfig:
+    radius: float = 0.3  # m, paper
+    v_min: float = 0.0  # m/s, chosen (paper silent; the burger in arena has no reverse)
+    v_max: float = 1.0  # m/s, chosen
+    omega_max: float = 2.0  # rad/s, |omega| limit, chosen
+    dt: float = 0.1  # s per step, arena (Flatland step_size)
+    goal_radius: float = 0.3  # m, arena
+
+
+@dataclasses.dataclass(frozen=True)
+class LaserConfig:
+    num_beams: int = 360  # paper (static: observation shape)
+    max_range: float = 3.5  # m, arena burger
+    # Safety cap of the ray marcher's iterations. The marcher is exact and stops as soon as every beam is
+    # resolved; measured on generated maps no beam needs more than ~12 iterations (experiments/bench_env.py
+    # prints the distribution). A beam still open at the cap keeps its proven lower bound.
+    max_march_iters: int = 48
+
+
+@dataclasses.dataclass(frozen=True)
+class MapConfig:
+    resolution: float = 0.1  # m per cell, paper cell counts
+    size: int = 200  # cells per side of the (square) array shared by every stage; static
+    max_static: int = 32  # static obstacles per level (known + unknown), static shape
+    obstacle_radius_min: float = 0.2  # m, arena
+    obstacle_radius_max: float = 0.6  # m, arena
+    box_fraction: float = 0.5  # share of static obstacles that are boxes (the rest are circles), chosen
+    wall_thickness: float = 0.2  # m, indoor walls, chosen
+    door_width: float = 1.0  # m, indoor doors, chosen (> 2 * robot radius with margin)
+    max_walls: int = 3  # indoor: at most this many vertical and this many horizontal walls, static
+    room_min: float = 3.0  # m, smallest room side in indoor maps, chosen
+    spawn_margin: float = 0.15  # m of extra clearance for the robot's start and the goal, chosen
+    num_spawn_points: int = 64  # free points per level where the crowd spawns and takes targets, static
+    spawn_clearance: float = 0.5  # m, clearance of those points (> largest crowd radius), chosen
+    max_generation_attempts: int = 16  # re-draws of a level whose start and goal cannot be joined
+
+
+@dataclasses.dataclass(frozen=True)
+class CrowdConfig:
+    max_dynamic: int = 16  # dynamic obstacles, static shape; arena2d's stage 7 has 16
+    radius_min: float = 0.2  # m, arena
+    radius_max: float = 0.4  # m, arena
+    relaxation_time: float = 0.5  # s, social-force tau (drive to the desired velocity), pedsim-like
+    agent_strength: float = 2.0  # m/s^2, repulsion between agents, chosen
+    agent_range: float = 0.3  # m, decay length of the agent repulsion, chosen
+    wall_strength: float = 3.0  # m/s^2, repulsion from static obstacles, chosen
+    wall_range: float = 0.2  # m, decay length of the wall repulsion, chosen
+    target_tolerance: float = 0.3  # m: a target this close counts as reached and a new one is drawn
+    stuck_steps: int = 100  # steps without reaching the target before a new target is drawn, chosen
+    robot_clearance: float = 1.0  # m, no crowd member spawns closer than this to the robot's start
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """Paper Eq. 1-8. Terms not in issue "arena" (plan following, smoothness) come with the holistic stack."""
+
+    goal: float = 45.0  # paper r_s
+    collision: float = -50.0  # paper r_c
+    approach_closer: float = 0.8  # paper: factor of delta-d when the robot got closer
+    approach_farther: float = 0.6  # paper: factor when it got farther
+    safe_distance: float = 0.345  # m from the robot centre, paper D_s
+    safe_distance_penalty: float = -1.25  # paper r_d
+    time_cost: float = 0.0  # per step; paper names r_tc but never defines it: an assumption, default 0
+
+
+@dataclasses.dataclass(frozen=True)
+class StageTable:
+    """One column per curriculum stage (paper: 7 stages). Counts follow arena2d's 7-stage file in order."""
+
+    map_kind: tuple[int, ...] = (OUTDOOR, MIXED, OUTDOOR, INDOOR, OUTDOOR, INDOOR, OUTDOOR)
+    size: tuple[int, ...] = (100, 150, 200, 200, 200, 200, 200)  # cells per side, paper
+    known_static: tuple[int, ...] = (0, 10, 10, 6, 10, 6, 8)
+    unknown_static: tuple[int, ...] = (0, 0, 10, 6, 10, 7, 16)
+    dynamic: tuple[int, ...] = (0, 0, 0, 0, 10, 13, 16)
+    dynamic_speed_min: tuple[float, ...] = (0.3,) * NUM_STAGES  # m/s, DESIGN (training)
+    dynamic_speed_max: tuple[float, ...] = (0.6,) * NUM_STAGES  # m/s, DESIGN (training)
+    goal_distance_min: tuple[float, ...] = (2.0, 3.0, 4.0, 4.0, 4.0, 4.0, 4.0)  # m straight line, chosen
+    goal_distance_max: tuple[float, ...] = (7.0, 11.0, 15.0, 15.0, 15.0, 15.0, 15.0)  # m, chosen
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    agent: int = 2  # paper Table I (only agent 2 until the holistic stack lands)
+    stage: int = 1  # 1..7, the stage the level pool is built for
+    episode_steps: int = 500  # steps until truncation, chosen for 20 m maps
+    pool_size: int = 64  # levels in the pool, static
+    pool_seed: int = 0  # seed of the level pool built by `make`
+    robot: RobotConfig = RobotConfig()
+    laser: LaserConfig = LaserConfig()
+    map: MapConfig = MapConfig()
+    crowd: CrowdConfig = CrowdConfig()
+    reward: RewardConfig = RewardConfig()
+    stages: StageTable = StageTable()
+
+    # ----------------------------------------------------------------------------------------- derived
+    @property
+    def window_cells(self) -> int:
+        """Half-width (cells) of the exact local collision / clearance window around the robot."""
+        reach = max(self.robot.radius, self.reward.safe_distance)
+        return int(math.ceil(reach / self.map.resolution)) + 1
+
+    @property
+    def run_cap(self) -> int:
+        """Largest free-run length the laser tables store (longer runs are capped: still exact)."""
+        return min(255, int(math.ceil(self.laser.max_range / self.map.resolution)) + 2)
+
+    def validate(self) -> "EnvConfig":
+        """Raise ValueError naming the first setting that cannot work; return self otherwise."""
+        _validate(self)
+        return self
+
+    def replace(self, **overrides: Any) -> "EnvConfig":
+        """A copy with `overrides` applied: keys are field names (`stage`, `num_beams`) or dotted paths
+        (`laser.num_beams`). Leaf names are unique across sections, so the short form is unambiguous."""
+        return apply_overrides(self, overrides)
+
+
+SECTIONS = ("robot", "laser", "map", "crowd", "reward", "stages")
+
+
+def _leaf_index(cfg: EnvConfig) -> dict[str, tuple[str | None, str]]:
+    index: dict[str, tuple[str | None, str]] = {}
+    for f in dataclasses.fields(cfg):
+        if f.name in SECTIONS:
+            for g in dataclasses.fields(getattr(cfg, f.name)):
+                index[f"{f.name}.{g.name}"] = (f.name, g.name)
+                index.setdefault(g.name, (f.name, g.name))
+        else:
+            index[f.name] = (None, f.name)
+    return index
+
+
+def apply_overrides(cfg: EnvConfig, overrides: Mapping[str, Any]) -> EnvConfig:
+    index = _leaf_index(cfg)
+    top: dict[str, Any] = {}
+    per_section: dict[str, dict[str, Any]] = {}
+    for key, value in overrides.items():
+        if key not in index:
+            raise ValueError(f"unknown setting {key!r}; known settings: {sorted(k for k in index if '.' in k or index[k][0] is None)}")
+        section, name = index[key]
+        if section is None:
+            top[name] = value
+        else:
+            per_section.setdefault(section, {})[name] = value
+    for section, values in per_section.items():
+        top[section] = dataclasses.replace(getattr(cfg, section), **values)
+    return dataclasses.replace(cfg, **top)
+
+
+def _fail(setting: str, message: str) -> None:
+    raise ValueError(f"{setting}: {message}")
+
+
+def _validate(cfg: EnvConfig) -> None:
+    r, las, m, cr, st = cfg.robot, cfg.laser, cfg.map, cfg.crowd, cfg.stages
+    if not 1 <= cfg.stage <= NUM_STAGES:
+        _fail("stage", f"must be in 1..{NUM_STAGES}, got {cfg.stage}")
+    if cfg.episode_steps < 1:
+        _fail("episode_steps", f"must be >= 1, got {cfg.episode_steps}")
+    if cfg.pool_size < 1:
+        _fail("pool_size", f"must be >= 1, got {cfg.pool_size}")
+    for name in ("radius", "dt", "goal_radius", "v_max", "omega_max"):
+        if not getattr(r, name) > 0:
+            _fail(f"robot.{name}", f"must be > 0, got {getattr(r, name)}")
+    if r.v_min > r.v_max:
+        _fail("robot.v_min", f"must be <= robot.v_max ({r.v_max}), got {r.v_min}")
+    if las.num_beams < 1:
+        _fail("laser.num_beams", f"must be >= 1, got {las.num_beams}")
+    if not las.max_range > 0:
+        _fail("laser.max_range", f"must be > 0, got {las.max_range}")
+    if las.max_march_iters < 1:
+        _fail("laser.max_march_iters", f"must be >= 1, got {las.max_march_iters}")
+    if not m.resolution > 0:
+        _fail("map.resolution", f"must be > 0, got {m.resolution}")
+    if not 0 < m.obstacle_radius_min <= m.obstacle_radius_max:
+        _fail("map.obstacle_radius_min", "need 0 < obstacle_radius_min <= obstacle_radius_max, got "
+              f"{m.obstacle_radius_min}, {m.obstacle_radius_max}")
+    if not 0 < cr.radius_min <= cr.radius_max:
+        _fail("crowd.radius_min", f"need 0 < radius_min <= radius_max, got {cr.radius_min}, {cr.radius_max}")
+    if cr.radius_max >= m.spawn_clearance:
+        _fail("map.spawn_clearance", f"must exceed crowd.radius_max ({cr.radius_max}), got {m.spawn_clearance}")
+    if m.door_width <= 2 * r.radius + 2 * m.resolution:
+        _fail("map.door_width", f"must exceed the robot's diameter plus two cells ({2 * r.radius + 2 * m.resolution:.2f} m)")
+    columns = [f.name for f in dataclasses.fields(st)]
+    for name in columns:
+        if len(getattr(st, name)) != NUM_STAGES:
+            _fail(f"stages.{name}", f"needs {NUM_STAGES} entries (one per stage), got {len(getattr(st, name))}")
+    for i in range(NUM_STAGES):
+        s = i + 1
+        if st.map_kind[i] not in MAP_KIND_NAMES:
+            _fail(f"stages.map_kind[{s}]", f"must be one of {MAP_KIND_NAMES}, got {st.map_kind[i]}")
+        if not 0 < st.size[i] <= m.size:
+            _fail(f"stages.size[{s}]", f"must be in 1..map.size ({m.size}), got {st.size[i]}")
+        side = st.size[i] * m.resolution
+        if side < 2 * (r.radius + m.spawn_margin) + st.goal_distance_min[i] + 2 * m.resolution:
+            _fail(f"stages.size[{s}]", f"map of {side:.1f} m is too small for the robot and a goal at "
+                  f"{st.goal_distance_min[i]} m")
+        if min(st.known_static[i], st.unknown_static[i], st.dynamic[i]) < 0:
+            _fail(f"stages (stage {s})", "obstacle counts must be >= 0")
+        if st.known_static[i] + st.unknown_static[i] > m.max_static:
+            _fail(f"stages.known_static/unknown_static[{s}]", f"{st.known_static[i] + st.unknown_static[i]} "
+                  f"static obstacles exceed map.max_static ({m.max_static})")
+        if st.dynamic[i] > cr.max_dynamic:
+            _fail(f"stages.dynamic[{s}]", f"{st.dynamic[i]} exceeds crowd.max_dynamic ({cr.max_dynamic})")
+        if not 0 <= st.dynamic_speed_min[i] <= st.dynamic_speed_max[i]:
+            _fail(f"stages.dynamic_speed_min[{s}]", "need 0 <= dynamic_speed_min <= dynamic_speed_max")
+        if not 0 < st.goal_distance_min[i] <= st.goal_distance_max[i]:
+            _fail(f"stages.goal_distance_min[{s}]", "need 0 < goal_distance_min <= goal_distance_max")

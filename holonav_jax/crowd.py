@@ -1,0 +1,114 @@
+"""Dynamic obstacles: a social-force crowd walking between random targets.
+
+Each member is a circle driven towards its target at its desired speed (relaxation time tau), pushed
+away from the other members and from static obstacles (through the level's distance transform). A move
+that would bring a member closer to a static obstacle than its radius is refused (it stops and takes a
+new target), so members never pass through walls. The crowd ignores the robot, as pedsim's robot factor
+0 does in arena-rosnav.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from holonav_jax.config import CrowdConfig
+
+# `distance_at(rows, cols) -> metres` reads the level's distance transform at integer cells.
+DistanceLookup = Callable[[jax.Array, jax.Array], jax.Array]
+
+
+class CrowdState(NamedTuple):
+    position: jax.Array  # f32[M, 2] metres
+    velocity: jax.Array  # f32[M, 2] m/s
+    radius: jax.Array  # f32[M] metres
+    speed: jax.Array  # f32[M] desired speed, m/s
+    target: jax.Array  # f32[M, 2] metres
+    active: jax.Array  # bool[M]
+    steps_on_target: jax.Array  # int32[M] steps since the current target was drawn
+
+    def circles(self) -> jax.Array:
+        """f32[M, 3] (x, y, radius) for the laser; inactive members get radius 0 (absent)."""
+        return jnp.concatenate([self.position, jnp.where(self.active, self.radius, 0.0)[:, None]], axis=1)
+
+
+def spawn(key: jax.Array, cfg: CrowdConfig, spawn_points: jax.Array, count: jax.Array, speed_min: jax.Array,
+          speed_max: jax.Array, robot_xy: jax.Array) -> CrowdState:
+    """`count` members (of `cfg.max_dynamic` slots) on distinct free spawn points at least
+    `cfg.robot_clearance` from the robot; a slot left without an admissible point stays inactive."""
+    k_pick, k_target, k_radius, k_speed = jax.random.split(key, 4)
+    m = cfg.max_dynamic
+    far = jnp.hypot(*(spawn_points - robot_xy).T) >= cfg.robot_clearance
+    # Distinct points: the top-m of Gumbel-perturbed scores among admissible points.
+    scores = jnp.where(far, jax.random.gumbel(k_pick, far.shape), -jnp.inf)
+    top_scores, index = jax.lax.top_k(scores, m)
+    active = (jnp.arange(m) < count) & jnp.isfinite(top_scores)
+    target = spawn_points[jax.random.randint(k_target, (m,), 0, spawn_points.shape[0])]
+    return CrowdState(
+        position=spawn_points[index],
+        velocity=jnp.zeros((m, 2)),
+        radius=jax.random.uniform(k_radius, (m,), minval=cfg.radius_min, maxval=cfg.radius_max),
+        speed=jax.random.uniform(k_speed, (m,), minval=speed_min, maxval=speed_max),
+        target=target,
+        active=active,
+        steps_on_target=jnp.zeros(m, jnp.int32),
+    )
+
+
+def _cells(xy: jax.Array, resolution: float) -> tuple[jax.Array, jax.Array]:
+    return jnp.floor(xy[..., 1] / resolution).astype(jnp.int32), jnp.floor(xy[..., 0] / resolution).astype(jnp.int32)
+
+
+def static_clearance(xy: jax.Array, distance_at: DistanceLookup, resolution: float) -> jax.Array:
+    """A lower bound (metres) of the distance from points `xy` to the nearest static obstacle: the cell
+    centre's exact value minus half a cell diagonal."""
+    r, c = _cells(xy, resolution)
+    return distance_at(r, c) - resolution * math.sqrt(0.5)
+
+
+def step(key: jax.Array, crowd: CrowdState, cfg: CrowdConfig, spawn_points: jax.Array,
+         distance_at: DistanceLookup, resolution: float, dt: float) -> CrowdState:
+    """Advance the crowd by `dt` seconds (social force, explicit Euler, speed clipped to the desired one)."""
+    pos, vel = crowd.position, crowd.velocity
+    to_target = crowd.target - pos
+    dist_target = jnp.linalg.norm(to_target, axis=1, keepdims=True)
+    desired = crowd.speed[:, None] * to_target / jnp.maximum(dist_target, 1e-6)
+    force = (desired - vel) / cfg.relaxation_time
+
+    # Agent-agent repulsion (exponential in the gap between the circles).
+    diff = pos[:, None, :] - pos[None, :, :]
+    d = jnp.linalg.norm(diff, axis=2)
+    pair = crowd.active[:, None] & crowd.active[None, :] & ~jnp.eye(pos.shape[0], dtype=bool)
+    gap = d - (crowd.radius[:, None] + crowd.radius[None, :])
+    push = jnp.where(pair, cfg.agent_strength * jnp.exp(-gap / cfg.agent_range), 0.0)
+    force += jnp.sum(push[:, :, None] * diff / jnp.maximum(d, 1e-6)[:, :, None], axis=1)
+
+    # Wall repulsion along the distance transform's gradient (central differences).
+    r, c = _cells(pos, resolution)
+    grad = jnp.stack([distance_at(r, c + 1) - distance_at(r, c - 1), distance_at(r + 1, c) - distance_at(r - 1, c)], 1)
+    grad = jnp.where(jnp.isfinite(grad), grad, 0.0)
+    grad = grad / jnp.maximum(jnp.linalg.norm(grad, axis=1, keepdims=True), 1e-6)
+    wall_gap = static_clearance(pos, distance_at, resolution) - crowd.radius
+    force += (cfg.wall_strength * jnp.exp(-wall_gap / cfg.wall_range))[:, None] * grad
+
+    new_vel = vel + force * dt
+    speed = jnp.linalg.norm(new_vel, axis=1, keepdims=True)
+    new_vel = new_vel * jnp.minimum(1.0, crowd.speed[:, None] / jnp.maximum(speed, 1e-6))
+    proposed = pos + new_vel * dt
+    blocked = static_clearance(proposed, distance_at, resolution) < crowd.radius
+    moving = crowd.active & ~blocked
+    new_pos = jnp.where(moving[:, None], proposed, pos)
+    new_vel = jnp.where(moving[:, None], new_vel, 0.0)
+
+    reached = jnp.linalg.norm(crowd.target - new_pos, axis=1) < cfg.target_tolerance
+    retarget = reached | blocked | (crowd.steps_on_target >= cfg.stuck_steps)
+    fresh = spawn_points[jax.random.randint(key, (pos.shape[0],), 0, spawn_points.shape[0])]
+    return crowd._replace(
+        position=new_pos,
+        velocity=new_vel,
+        target=jnp.where(retarget[:, None], fresh, crowd.target),
+        steps_on_target=jnp.where(retarget, 0, crowd.steps_on_target + 1),
+    )

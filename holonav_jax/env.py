@@ -1,0 +1,242 @@
+"""NavEnv: the arena as a pure-functional, gymnax-1.x-style environment.
+
+    env, params = holonav_jax.make(agent=2, stage=1)
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+
+One step (DESIGN.md): clip the action -> unicycle for dt -> crowd moves -> collision (robot circle vs
+grid and crowd) -> goal check -> laser -> reward terms -> observation -> auto-reset of a finished
+episode from the level pool. `info["final_observation"]` is the observation before the auto-reset
+(bootstrap a truncated episode from it); `info` also holds the outcome flags and every reward term.
+A collision and reaching the goal in the same step count as a collision.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from holonav_jax import crowd as crowd_lib
+from holonav_jax import level_pool, lidar, maps, observations, rewards, robot
+from holonav_jax.config import EnvConfig
+from holonav_jax.crowd import CrowdState
+from holonav_jax.level_pool import LevelPool
+from holonav_jax.rewards import RewardParams
+from holonav_jax.robot import RobotLimits
+
+
+class EnvParams(NamedTuple):
+    """Numbers that may change without recompiling, and the level pool."""
+
+    stages: maps.StageRow  # the stage table: every field f32/int32[7]
+    stage: jax.Array  # int32: stage the pool was last (re)built for
+    reward: RewardParams  # reward weights
+    robot: RobotLimits  # velocity limits, goal radius, dt
+    max_steps: jax.Array  # int32: steps until an episode is truncated
+    pool: LevelPool  # the levels resets draw from
+
+
+class EnvState(NamedTuple):
+    pose: jax.Array  # f32[3] (x, y, theta)
+    velocity: jax.Array  # f32[2] (v, omega) executed in the last step
+    crowd: CrowdState
+    level_id: jax.Array  # int32 index into the level pool
+    step: jax.Array  # int32 steps taken in this episode
+    goal_distance: jax.Array  # f32 metres to the goal (previous distance for the approach reward)
+    episode_return: jax.Array  # f32 sum of rewards so far
+    path_length: jax.Array  # f32 metres driven so far
+
+
+class Box(NamedTuple):
+    low: np.ndarray
+    high: np.ndarray
+    shape: tuple[int, ...]
+    dtype: Any = jnp.float32
+
+
+def stage_table(cfg: EnvConfig) -> maps.StageRow:
+    st = cfg.stages
+    ints = {"map_kind", "size", "known_static", "unknown_static", "dynamic"}
+    return maps.StageRow(**{f: jnp.asarray(getattr(st, f), jnp.int32 if f in ints else jnp.float32)
+                            for f in maps.StageRow._fields})
+
+
+def _select(pred: jax.Array, on_true, on_false):
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
+
+
+class NavEnv:
+    """The navigation arena for one static `EnvConfig` (shapes); numbers live in `EnvParams`."""
+
+    def __init__(self, config: EnvConfig):
+        self.config = config.validate()
+        if config.agent not in observations.SUPPORTED_AGENTS:
+            raise ValueError(f"agent: {config.agent} is not available yet; supported: {observations.SUPPORTED_AGENTS}")
+
+    # ------------------------------------------------------------------------------------ parameters
+    def default_params(self, key: jax.Array | None = None) -> EnvParams:
+        """Parameters from the config, with a freshly built pool for `config.stage`."""
+        cfg = self.config
+        key = jax.random.PRNGKey(cfg.pool_seed) if key is None else key
+        stages = stage_table(cfg)
+        stage = jnp.int32(cfg.stage)
+        pool = _build_pool_jit(cfg)(key, stages, stage)
+        invalid = int(jnp.sum(~pool.levels.valid))
+        if invalid:
+            raise RuntimeError(f"{invalid} levels of stage {cfg.stage} have no start reaching the goal after "
+                               f"{cfg.map.max_generation_attempts} attempts: the stage table asks for too many "
+                               "obstacles or goal distances the map cannot hold")
+        r = cfg.robot
+        limits = RobotLimits(*(jnp.float32(v) for v in (r.v_min, r.v_max, r.omega_max, r.goal_radius, r.dt)))
+        return EnvParams(stages=stages, stage=stage, reward=RewardParams.from_config(cfg.reward), robot=limits,
+                         max_steps=jnp.int32(cfg.episode_steps), pool=pool)
+
+    def observation_space(self, params: EnvParams) -> Box:
+        cfg = self.config
+        n = observations.size(cfg.agent, cfg.laser.num_beams)
+        low, high = np.zeros(n, np.float32), np.zeros(n, np.float32)
+        for name, idx in observations.layout(cfg.agent, cfg.laser.num_beams).items():
+            if name == "scan":
+                high[idx] = cfg.laser.max_range
+            else:  # (rho, phi) pairs
+                diagonal = np.sqrt(2.0) * cfg.map.size * cfg.map.resolution
+                low[idx] = np.tile([0.0, -np.pi], (idx.stop - idx.start) // 2)
+                high[idx] = np.tile([diagonal, np.pi], (idx.stop - idx.start) // 2)
+        return Box(low=low, high=high, shape=(n,))
+
+    def action_space(self, params: EnvParams) -> Box:
+        r = self.config.robot
+        return Box(low=np.array([r.v_min, -r.omega_max], np.float32),
+                   high=np.array([r.v_max, r.omega_max], np.float32), shape=(2,))
+
+    # ------------------------------------------------------------------------------------ API
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
+        """Start an episode on a random level of the pool: (observation, state)."""
+        return self._reset_from_pool(key, params)
+
+    def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
+        """One step with auto-reset: (obs, state, reward, terminated, truncated, info)."""
+        k_step, k_reset = jax.random.split(key)
+        obs, next_state, reward, terminated, truncated, info = self.step_env(k_step, state, action, params)
+        done = terminated | truncated
+        obs_reset, state_reset = self._reset_from_pool(k_reset, params)
+        info["final_observation"] = obs
+        return (jnp.where(done, obs_reset, obs), _select(done, state_reset, next_state), reward,
+                terminated, truncated, info)
+
+    # ------------------------------------------------------------------------------------ internals
+    def _lookups(self, params: EnvParams, level_id: jax.Array):
+        levels = params.pool.levels
+        h = w = self.config.map.size
+
+        def laser_lookup(q, r, c):
+            return levels.ray_table[level_id, q, r, c]
+
+        def distance_at(r, c):
+            inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+            return jnp.where(inside, levels.distance[level_id, jnp.clip(r, 0, h - 1), jnp.clip(c, 0, w - 1)], 0.0)
+
+        return laser_lookup, distance_at
+
+    def _static_clearance(self, params: EnvParams, level_id: jax.Array, xy: jax.Array) -> jax.Array:
+        cfg = self.config
+        res, size, half = cfg.map.resolution, cfg.map.size, cfg.window_cells
+        n = 2 * half + 1
+        r = jnp.clip(jnp.floor(xy[1] / res).astype(jnp.int32) - half, 0, size - n)
+        c = jnp.clip(jnp.floor(xy[0] / res).astype(jnp.int32) - half, 0, size - n)
+        window = jax.lax.dynamic_slice(params.pool.levels.occupied, (level_id, r, c), (1, n, n))[0]
+        reach = (half - 1) * res
+        return robot.static_clearance(window, jnp.stack([r, c]), xy, res, reach)
+
+    def _reset_from_pool(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
+        cfg = self.config
+        k_level, k_crowd = jax.random.split(key)
+        levels = params.pool.levels
+        level_id = jax.random.randint(k_level, (), 0, cfg.pool_size)
+        start, goal = levels.start[level_id], levels.goal[level_id]
+        row = level_pool.stage_row(params.stages, levels.stage[level_id])
+        crowd = crowd_lib.spawn(k_crowd, cfg.crowd, levels.spawn_points[level_id], row.dynamic,
+                                row.dynamic_speed_min, row.dynamic_speed_max, start[:2])
+        dx, dy = lidar.beam_directions(start[2], cfg.laser.num_beams)
+        scan = jnp.minimum(levels.start_scan[level_id], lidar.circle_ranges(start[0], start[1], dx, dy, crowd.circles()))
+        scan = jnp.clip(scan, 0.0, cfg.laser.max_range)
+        state = EnvState(pose=start, velocity=jnp.zeros(2), crowd=crowd, level_id=level_id, step=jnp.int32(0),
+                         goal_distance=jnp.hypot(goal[0] - start[0], goal[1] - start[1]),
+                         episode_return=jnp.float32(0.0), path_length=jnp.float32(0.0))
+        return observations.observe(cfg.agent, scan, start, goal), state
+
+    def step_env(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
+        """One step without auto-reset (same return values as `step`, `info` without final_observation)."""
+        cfg = self.config
+        res = cfg.map.resolution
+        levels = params.pool.levels
+        lid = state.level_id
+        laser_lookup, distance_at = self._lookups(params, lid)
+
+        command = robot.clip_action(jnp.asarray(action, jnp.float32), params.robot)
+        pose = robot.integrate(state.pose, command, params.robot.dt)
+        crowd = crowd_lib.step(key, state.crowd, cfg.crowd, levels.spawn_points[lid], distance_at, res,
+                               params.robot.dt)
+        circles = crowd.circles()
+        static_clear = self._static_clearance(params, lid, pose[:2])
+        crowd_clear = robot.crowd_clearance(pose[:2], circles)
+        collision = (static_clear < cfg.robot.radius) | (crowd_clear < cfg.robot.radius)
+        goal = levels.goal[lid]
+        goal_distance = jnp.hypot(goal[0] - pose[0], goal[1] - pose[1])
+        success = (goal_distance < params.robot.goal_radius) & ~collision
+
+        scan, laser_iters = lidar.cast(laser_lookup, (cfg.map.size, cfg.map.size), res, pose, cfg.laser.num_beams,
+                                       cfg.laser.max_range, cfg.laser.max_march_iters, circles)
+        obs = observations.observe(cfg.agent, scan, pose, goal)
+        terms = rewards.reward_terms(params.reward, state.goal_distance, goal_distance, success, collision,
+                                     jnp.minimum(static_clear, crowd_clear))
+        reward = sum(terms.values())
+        step = state.step + 1
+        terminated = success | collision
+        truncated = (step >= params.max_steps) & ~terminated
+        next_state = EnvState(pose=pose, velocity=command, crowd=crowd, level_id=lid, step=step,
+                              goal_distance=goal_distance, episode_return=state.episode_return + reward,
+                              path_length=state.path_length + jnp.hypot(pose[0] - state.pose[0], pose[1] - state.pose[1]))
+        info = {
+            "success": success,
+            "collision": collision,
+            "timeout": truncated,
+            "reward_terms": terms,
+            "episode_return": next_state.episode_return,
+            "episode_length": step,
+            "laser_iterations": laser_iters,
+        }
+        return obs, next_state, reward, terminated, truncated, info
+
+
+@functools.lru_cache(maxsize=None)
+def _build_pool_jit(cfg: EnvConfig):
+    return jax.jit(lambda key, stages, stage: level_pool.build_pool(key, cfg, stages, stage))
+
+
+@functools.lru_cache(maxsize=None)
+def _refresh_pool_jit(cfg: EnvConfig, count: int):
+    return jax.jit(lambda key, pool, stages, stage: level_pool.refresh_pool(key, pool, cfg, stages, stage, count))
+
+
+def rebuild_pool(env: NavEnv, key: jax.Array, params: EnvParams, stage: jax.Array) -> EnvParams:
+    """Params with the whole pool rebuilt for `stage` (jittable; a curriculum stage switch)."""
+    pool = level_pool.build_pool(key, env.config, params.stages, stage)
+    return params._replace(pool=pool, stage=jnp.asarray(stage, jnp.int32))
+
+
+def refresh_pool(env: NavEnv, key: jax.Array, params: EnvParams, count: int) -> EnvParams:
+    """Params with `count` pool levels replaced by fresh ones of `params.stage` (jittable)."""
+    pool = level_pool.refresh_pool(key, params.pool, env.config, params.stages, params.stage, count)
+    return params._replace(pool=pool)
+
+
+def make(agent: int = 2, stage: int = 1, **overrides: Any) -> tuple[NavEnv, EnvParams]:
+    """Build `(env, params)`: `overrides` are setting names (`num_beams=180`, `crowd.max_dynamic=8`)."""
+    cfg = EnvConfig().replace(agent=agent, stage=stage, **overrides).validate()
+    env = NavEnv(cfg)
+    return env, env.default_params()

@@ -1,0 +1,130 @@
+"""Levels and the level pool.
+
+A `Level` is everything fixed for one episode that is expensive to compute: both grid layers, the
+distance transform, the laser's acceleration table, the geodesic distance to the goal, start and goal,
+the static part of the scan at the start pose, and free points for the crowd. Levels are generated in
+bulk into a `LevelPool` (DESIGN.md, performance principle 1); a reset only picks one, so resets never
+generate a map, a distance transform or a wavefront.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from holonav_jax import lidar, maps, planner
+from holonav_jax.config import EnvConfig
+
+
+class Level(NamedTuple):
+    """One level (fields without a leading axis); a `LevelPool` holds them stacked."""
+
+    known: jax.Array  # bool[H, W]: what the global planner is given (walls + known obstacles)
+    occupied: jax.Array  # bool[H, W]: known + unknown static obstacles, what the laser sees
+    distance: jax.Array  # f32[H, W]: metres from each cell centre to the nearest occupied cell
+    ray_table: jax.Array  # uint32[4, H, W]: the laser's acceleration table of `occupied`
+    goal_geodesic: jax.Array  # f32[H, W]: metres to the goal for the robot's centre, inf = unreachable
+    start: jax.Array  # f32[3]: start pose (x, y, theta)
+    goal: jax.Array  # f32[2]: goal position (x, y)
+    start_scan: jax.Array  # f32[num_beams]: scan of the static obstacles from `start`
+    spawn_points: jax.Array  # f32[P, 2]: free points (crowd spawns and targets)
+    stage: jax.Array  # int32: curriculum stage 1..7 the level was made for
+    valid: jax.Array  # bool: start and goal joined within the generation attempts
+
+
+class LevelPool(NamedTuple):
+    levels: Level  # every field with a leading axis of size `pool_size`
+    cursor: jax.Array  # int32: next slot `refresh_pool` overwrites
+
+
+def stage_row(stages: maps.StageRow, stage: jax.Array) -> maps.StageRow:
+    """The row of the stage table for `stage` (1-based, may be traced)."""
+    return jax.tree_util.tree_map(lambda column: column[stage - 1], stages)
+
+
+def _sample_cell(key: jax.Array, mask: jax.Array, shape=()) -> tuple[jax.Array, jax.Array]:
+    """(row, col) of cells drawn uniformly from `mask` (any cell if the mask is empty)."""
+    logits = jnp.where(mask.reshape(-1), 0.0, -jnp.inf)
+    logits = jnp.where(jnp.any(mask), logits, 0.0)
+    flat = jax.random.categorical(key, logits, shape=shape)
+    return flat // mask.shape[1], flat % mask.shape[1]
+
+
+def _cell_centre(r, c, resolution):
+    return jnp.stack([(c + 0.5) * resolution, (r + 0.5) * resolution], axis=-1).astype(jnp.float32)
+
+
+def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow) -> Level:
+    """One try at a level; `valid` says whether a start at the wanted distance reaches the goal."""
+    res = cfg.map.resolution
+    k_grid, k_goal, k_start, k_jitter, k_heading, k_spawn = jax.random.split(key, 6)
+    grids = maps.generate_grids(k_grid, cfg.map, row)
+    distance = maps.distance_transform(grids.occupied, res)
+    radius = cfg.robot.radius
+    spawn_ok = distance > radius + cfg.map.spawn_margin
+    goal_r, goal_c = _sample_cell(k_goal, spawn_ok)
+    geodesic = planner.cost_to_go(distance > radius, jnp.stack([goal_r, goal_c]), res)
+    goal = _cell_centre(goal_r, goal_c, res)
+    x, y = maps.cell_centres(cfg.map.size, res)
+    straight = jnp.hypot(x - goal[0], y - goal[1])
+    start_ok = (spawn_ok & jnp.isfinite(geodesic) & (straight >= row.goal_distance_min)
+                & (straight <= row.goal_distance_max))
+    start_r, start_c = _sample_cell(k_start, start_ok)
+    # Sub-cell jitter keeps poses off the grid lines; spawn_margin covers it (|jitter| < res / sqrt 2).
+    jitter = jax.random.uniform(k_jitter, (2,), minval=-0.45, maxval=0.45) * res
+    heading = jax.random.uniform(k_heading, (), minval=-math.pi, maxval=math.pi)
+    start = jnp.concatenate([_cell_centre(start_r, start_c, res) + jitter, heading[None]])
+    spawn_r, spawn_c = _sample_cell(k_spawn, distance > cfg.map.spawn_clearance, (cfg.map.num_spawn_points,))
+    table = lidar.ray_tables(grids.occupied, cfg.run_cap)
+    start_scan, _ = lidar.cast(lidar.table_lookup(table), grids.occupied.shape, res, start,
+                               cfg.laser.num_beams, cfg.laser.max_range, cfg.laser.max_march_iters)
+    return Level(known=grids.known, occupied=grids.occupied, distance=distance, ray_table=table,
+                 goal_geodesic=geodesic, start=start, goal=goal, start_scan=start_scan,
+                 spawn_points=_cell_centre(spawn_r, spawn_c, res), stage=jnp.int32(0),
+                 valid=jnp.any(start_ok))
+
+
+def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array) -> Level:
+    """A random level of `stage` (jittable). Redrawn up to `map.max_generation_attempts` times until
+    its start reaches its goal; `valid` is False only if every attempt failed (callers check it)."""
+    row = stage_row(stages, stage)
+    first = _attempt(jax.random.fold_in(key, 0), cfg, row)
+
+    def cond(carry):
+        attempt, level = carry
+        return (~level.valid) & (attempt < cfg.map.max_generation_attempts)
+
+    def body(carry):
+        attempt, _ = carry
+        return attempt + 1, _attempt(jax.random.fold_in(key, attempt), cfg, row)
+
+    _, level = jax.lax.while_loop(cond, body, (jnp.int32(1), first))
+    return level._replace(stage=jnp.asarray(stage, jnp.int32))
+
+
+# Levels generated side by side inside `lax.map` (bounds the memory of the O(n^3) distance transform).
+_GENERATION_BATCH = 8
+
+
+def generate_levels(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array, count: int) -> Level:
+    """`count` levels of `stage`, stacked (jittable)."""
+    keys = jax.random.split(key, count)
+    return jax.lax.map(lambda k: generate_level(k, cfg, stages, stage), keys,
+                       batch_size=min(count, _GENERATION_BATCH))
+
+
+def build_pool(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array) -> LevelPool:
+    """A full pool of `cfg.pool_size` fresh levels of `stage` (jittable: a stage switch calls it)."""
+    return LevelPool(levels=generate_levels(key, cfg, stages, stage, cfg.pool_size), cursor=jnp.int32(0))
+
+
+def refresh_pool(key: jax.Array, pool: LevelPool, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array,
+                 count: int) -> LevelPool:
+    """Replace `count` levels (round robin from `pool.cursor`) with fresh ones of `stage` (jittable)."""
+    fresh = generate_levels(key, cfg, stages, stage, count)
+    slots = (pool.cursor + jnp.arange(count)) % cfg.pool_size
+    levels = jax.tree_util.tree_map(lambda old, new: old.at[slots].set(new), pool.levels, fresh)
+    return LevelPool(levels=levels, cursor=(pool.cursor + count) % cfg.pool_size)

@@ -1,0 +1,169 @@
+"""Occupancy-grid levels: outdoor, indoor and mixed generators, and the grid distance transform.
+
+Conventions (DESIGN.md): a grid is `bool[H, W]`, True = occupied, `grid[row, col]` with row = y and
+col = x; the centre of cell (r, c) is `((c + 0.5) * res, (r + 0.5) * res)` (map origin at (0, 0)).
+Every generator is jittable and vmappable: shapes depend only on the static `MapConfig`, while the
+stage's numbers (map kind, side, obstacle counts) arrive as traced scalars. A stage smaller than the
+array uses the lower-left `side x side` cells; everything outside them is occupied.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from holonav_jax.config import INDOOR, MIXED, MapConfig
+
+
+class StageRow(NamedTuple):
+    """The numbers of one curriculum stage, as traced scalars (a row of `EnvParams.stages`)."""
+
+    map_kind: jax.Array  # int32: OUTDOOR / INDOOR / MIXED
+    size: jax.Array  # int32: cells per side of the used area
+    known_static: jax.Array  # int32: obstacles the global planner is told about
+    unknown_static: jax.Array  # int32: obstacles only the laser sees
+    dynamic: jax.Array  # int32: crowd members
+    dynamic_speed_min: jax.Array  # f32 m/s
+    dynamic_speed_max: jax.Array  # f32 m/s
+    goal_distance_min: jax.Array  # f32 m, straight-line start-goal distance
+    goal_distance_max: jax.Array  # f32 m
+
+
+class Grids(NamedTuple):
+    """What a generator returns: the two layers of a level."""
+
+    known: jax.Array  # bool[H, W]: walls + known static obstacles (the global planner's map)
+    occupied: jax.Array  # bool[H, W]: known + unknown static obstacles (what the laser sees)
+
+
+def cell_centres(size: int, resolution: float) -> tuple[jax.Array, jax.Array]:
+    """x, y (metres) of every cell centre of a `size x size` grid, each f32[size, size]."""
+    coords = (jnp.arange(size, dtype=jnp.float32) + 0.5) * resolution
+    return coords[None, :] + jnp.zeros((size, 1)), coords[:, None] + jnp.zeros((1, size))
+
+
+def _area_mask(cfg: MapConfig, side_cells: jax.Array) -> jax.Array:
+    """True outside the stage's area and on its one-cell border wall."""
+    idx = jnp.arange(cfg.size)
+    inside = (idx >= 1) & (idx < side_cells - 1)
+    return ~(inside[:, None] & inside[None, :])
+
+
+def _static_obstacles(key: jax.Array, cfg: MapConfig, side_m: jax.Array, count: jax.Array) -> jax.Array:
+    """bool[max_static, H, W]: slot i rasterised if i < count (circles and axis-aligned boxes)."""
+    k_kind, k_rad, k_pos = jax.random.split(key, 3)
+    n = cfg.max_static
+    is_box = jax.random.uniform(k_kind, (n,)) < cfg.box_fraction
+    half = jax.random.uniform(k_rad, (n, 2), minval=cfg.obstacle_radius_min, maxval=cfg.obstacle_radius_max)
+    centre = jax.random.uniform(k_pos, (n, 2), minval=0.0, maxval=1.0) * side_m
+    x, y = cell_centres(cfg.size, cfg.resolution)
+    dx = jnp.abs(x[None] - centre[:, 0, None, None])
+    dy = jnp.abs(y[None] - centre[:, 1, None, None])
+    in_box = (dx <= half[:, 0, None, None]) & (dy <= half[:, 1, None, None])
+    in_circle = dx**2 + dy**2 <= half[:, 0, None, None] ** 2
+    shape = jnp.where(is_box[:, None, None], in_box, in_circle)
+    return shape & (jnp.arange(n) < count)[:, None, None]
+
+
+def _wall_positions(key: jax.Array, count: jax.Array, lo: jax.Array, hi: jax.Array, max_walls: int) -> jax.Array:
+    """f32[max_walls]: `count` wall coordinates evenly spread over (lo, hi) with jitter; inactive = +inf."""
+    slots = jnp.arange(max_walls)
+    spacing = (hi - lo) / (count + 1)
+    jitter = jax.random.uniform(key, (max_walls,), minval=-0.2, maxval=0.2) * spacing
+    pos = lo + (slots + 1) * spacing + jitter
+    return jnp.where(slots < count, pos, jnp.inf)
+
+
+def _walls(key: jax.Array, cfg: MapConfig, side_m: jax.Array, extent_x: jax.Array,
+           closing_wall: jax.Array) -> jax.Array:
+    """bool[H, W]: a grid of rooms with one door in every wall segment (so every room is reachable).
+
+    Horizontal walls span x in [0, extent_x]; vertical walls stand inside (0, extent_x). With
+    `closing_wall`, one more vertical wall at x = extent_x separates the rooms from the open part (mixed
+    maps). A door is cut into each wall between two crossing walls, so rooms are always joined.
+    """
+    k_nv, k_nh, k_pv, k_ph, k_dv, k_dh = jax.random.split(key, 6)
+    mw = cfg.max_walls
+    max_fit_x = jnp.floor(extent_x / cfg.room_min) - 1
+    max_fit_y = jnp.floor(side_m / cfg.room_min) - 1
+    nv = jnp.minimum(jax.random.randint(k_nv, (), 1, mw + 1), max_fit_x).astype(jnp.int32)
+    nh = jnp.minimum(jax.random.randint(k_nh, (), 1, mw + 1), max_fit_y).astype(jnp.int32)
+    vx = _wall_positions(k_pv, nv, 0.0, extent_x, mw)
+    vx = jnp.concatenate([vx, jnp.where(closing_wall, extent_x, jnp.inf)[None]])  # [mw + 1]
+    hy = _wall_positions(k_ph, nh, 0.0, side_m, mw)  # [mw]
+    x, y = cell_centres(cfg.size, cfg.resolution)
+    half_t = 0.5 * cfg.wall_thickness
+    half_d = 0.5 * cfg.door_width
+
+    def door_centres(k, walls_across, n_walls):
+        # Segments of a wall are delimited by the crossing walls (sorted, inactive ones at +inf).
+        bounds = jnp.sort(walls_across)
+        lows = jnp.concatenate([jnp.zeros(1), bounds])
+        highs = jnp.concatenate([bounds, jnp.full(1, jnp.inf)])
+        u = jax.random.uniform(k, (n_walls, lows.shape[0]))
+        return lows, highs, u
+
+    # Vertical walls: segments along y, delimited by horizontal walls.
+    lows, highs, u = door_centres(k_dv, hy, mw + 1)
+    highs = jnp.minimum(highs, side_m)
+    lo_ok = lows + half_t + half_d
+    hi_ok = jnp.maximum(highs - half_t - half_d, lo_ok)
+    door_y = jnp.where(lows < side_m, lo_ok + u * (hi_ok - lo_ok), jnp.inf)  # [mw+1, segs]
+    on_v = jnp.abs(x[None] - vx[:, None, None]) <= half_t  # [mw+1, H, W]
+    in_door_v = jnp.any(jnp.abs(y[None, None] - door_y[:, :, None, None]) <= half_d, axis=1)
+    walls = jnp.any(on_v & ~in_door_v, axis=0)
+
+    # Horizontal walls: segments along x, delimited by vertical walls, only over [0, extent_x].
+    lows, highs, u = door_centres(k_dh, vx, mw)
+    highs = jnp.minimum(highs, extent_x)
+    lo_ok = lows + half_t + half_d
+    hi_ok = jnp.maximum(highs - half_t - half_d, lo_ok)
+    door_x = jnp.where(lows < extent_x, lo_ok + u * (hi_ok - lo_ok), jnp.inf)  # [mw, segs]
+    on_h = (jnp.abs(y[None] - hy[:, None, None]) <= half_t) & (x[None] <= extent_x + half_t)
+    in_door_h = jnp.any(jnp.abs(x[None, None] - door_x[:, :, None, None]) <= half_d, axis=1)
+    return walls | jnp.any(on_h & ~in_door_h, axis=0)
+
+
+def generate_grids(key: jax.Array, cfg: MapConfig, stage: StageRow) -> Grids:
+    """The known and occupied layers of one random level of `stage` (jittable, vmappable).
+
+    Outdoor: border wall plus circles and boxes. Indoor: rooms joined by doors plus obstacles. Mixed:
+    rooms on the left half, open field on the right. Connectivity of start and goal is checked (and the
+    level redrawn) by `level_pool.generate_level`, since unknown obstacles may block a door.
+    """
+    k_walls, k_known, k_unknown = jax.random.split(key, 3)
+    side_m = stage.size.astype(jnp.float32) * cfg.resolution
+    border = _area_mask(cfg, stage.size)
+    kind = stage.map_kind
+    extent_x = jnp.where(kind == MIXED, 0.5 * side_m, side_m)
+    walls = _walls(k_walls, cfg, side_m, extent_x, closing_wall=kind == MIXED)
+    walls = walls & ((kind == INDOOR) | (kind == MIXED))
+    known_obs = jnp.any(_static_obstacles(k_known, cfg, side_m, stage.known_static), axis=0)
+    unknown_obs = jnp.any(_static_obstacles(k_unknown, cfg, side_m, stage.unknown_static), axis=0)
+    known = border | walls | known_obs
+    return Grids(known=known, occupied=known | unknown_obs)
+
+
+def distance_transform(occupied: jax.Array, resolution: float) -> jax.Array:
+    """f32[H, W]: exact Euclidean distance (metres) from each cell centre to the nearest occupied cell
+    (the cell as a square box, so an occupied cell reads 0 and its free neighbour res / 2). `inf` if the
+    grid has no occupied cell.
+
+    Separable: the squared box gap is `gap(dr)^2 + gap(dc)^2` with `gap(d) = max(|d| - 1/2, 0)` cells,
+    so a column pass followed by a row pass is exact. O(H * W * (H + W)); meant for level creation.
+    """
+    h, w = occupied.shape
+    big = jnp.float32(1e12)
+
+    def gap2(n):
+        d = jnp.arange(n, dtype=jnp.float32)
+        g = jnp.maximum(jnp.abs(d[:, None] - d[None, :]) - 0.5, 0.0)
+        return g * g  # [n, n]: gap^2 between index i and j
+
+    # Column pass: g[r, c] = min over occupied rows r' of gap(r - r')^2.
+    col = jnp.min(jnp.where(occupied[None, :, :], gap2(h)[:, :, None], big), axis=1)  # [H, W]
+    # Row pass: D[r, c] = min over c' of gap(c - c')^2 + g[r, c'].
+    d2 = jnp.min(col[:, None, :] + gap2(w)[None, :, :], axis=2)
+    return jnp.where(d2 >= big, jnp.inf, jnp.sqrt(d2) * resolution)

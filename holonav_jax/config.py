@@ -129,7 +129,7 @@ class EnvConfig:
     @property
     def run_cap(self) -> int:
         """Largest free-run length the laser tables store (longer runs are capped: still exact)."""
-        return min(255, int(math.ceil(self.laser.max_range / self.map.resolution)) + 2)
+        return min(31, int(math.ceil(self.laser.max_range / self.map.resolution)) + 2)
 
     def validate(self) -> "EnvConfig":
         """Raise ValueError naming the first setting that cannot work; return self otherwise."""
@@ -199,6 +199,8 @@ def _validate(cfg: EnvConfig) -> None:
         _fail("laser.max_march_iters", f"must be >= 1, got {las.max_march_iters}")
     if not m.resolution > 0:
         _fail("map.resolution", f"must be > 0, got {m.resolution}")
+    if not 8 <= m.size <= 4096:
+        _fail("map.size", f"must be in 8..4096 cells, got {m.size}")
     if not 0 < m.obstacle_radius_min <= m.obstacle_radius_max:
         _fail("map.obstacle_radius_min", "need 0 < obstacle_radius_min <= obstacle_radius_max, got "
               f"{m.obstacle_radius_min}, {m.obstacle_radius_max}")
@@ -206,6 +208,8 @@ def _validate(cfg: EnvConfig) -> None:
         _fail("crowd.radius_min", f"need 0 < radius_min <= radius_max, got {cr.radius_min}, {cr.radius_max}")
     if cr.radius_max >= m.spawn_clearance:
         _fail("map.spawn_clearance", f"must exceed crowd.radius_max ({cr.radius_max}), got {m.spawn_clearance}")
+    if cr.max_dynamic > m.num_spawn_points:
+        _fail("crowd.max_dynamic", f"{cr.max_dynamic} exceeds map.num_spawn_points ({m.num_spawn_points})")
     if m.door_width <= 2 * r.radius + 2 * m.resolution:
         _fail("map.door_width", f"must exceed the robot's diameter plus two cells ({2 * r.radius + 2 * m.resolution:.2f} m)")
     columns = [f.name for f in dataclasses.fields(st)]

@@ -15,6 +15,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from holonav_jax import hashrng
 from holonav_jax.config import CrowdConfig
 
 # `distance_at(rows, cols) -> metres` reads the level's distance transform at integer cells.
@@ -32,28 +33,30 @@ class CrowdState(NamedTuple):
 
     def circles(self) -> jax.Array:
         """f32[M, 3] (x, y, radius) for the laser; inactive members get radius 0 (absent)."""
-        return jnp.concatenate([self.position, jnp.where(self.active, self.radius, 0.0)[:, None]], axis=1)
+        return jnp.concatenate([self.position, jnp.where(self.active, self.radius, 0.0)[..., None]], axis=-1)
 
 
 def spawn(key: jax.Array, cfg: CrowdConfig, spawn_points: jax.Array, count: jax.Array, speed_min: jax.Array,
-          speed_max: jax.Array, robot_xy: jax.Array) -> CrowdState:
-    """`count` members (of `cfg.max_dynamic` slots) on distinct free spawn points at least
-    `cfg.robot_clearance` from the robot; a slot left without an admissible point stays inactive."""
-    k_pick, k_target, k_radius, k_speed = jax.random.split(key, 4)
-    m = cfg.max_dynamic
-    far = jnp.hypot(*(spawn_points - robot_xy).T) >= cfg.robot_clearance
-    # Distinct points: the top-m of Gumbel-perturbed scores among admissible points.
-    scores = jnp.where(far, jax.random.gumbel(k_pick, far.shape), -jnp.inf)
-    top_scores, index = jax.lax.top_k(scores, m)
-    active = (jnp.arange(m) < count) & jnp.isfinite(top_scores)
-    target = spawn_points[jax.random.randint(k_target, (m,), 0, spawn_points.shape[0])]
+          speed_max: jax.Array) -> CrowdState:
+    """`count` members (of `cfg.max_dynamic` slots) on distinct points of `spawn_points` (f32[P, 2], P >=
+    max_dynamic; the level pool draws them free and away from the robot's start)."""
+    m, p = cfg.max_dynamic, spawn_points.shape[0]
+    s = hashrng.seed(key)
+    member = jnp.arange(m)
+    # Distinct points without a sort: offset + i * stride (mod P) with a stride coprime to P.
+    strides = jnp.asarray([k for k in range(1, p + 1) if math.gcd(k, p) == 1], jnp.int32)
+    stride = strides[hashrng.randint(s, 0, strides.shape[0])]
+    index = (hashrng.randint(s, 1, p) + stride * member) % p
+    target = spawn_points[hashrng.randint(s, 2 + member, p)]
+    radius = hashrng.uniform(s, 2 + m + member, cfg.radius_min, cfg.radius_max)
+    speed = hashrng.uniform(s, 2 + 2 * m + member, speed_min, speed_max)
     return CrowdState(
         position=spawn_points[index],
         velocity=jnp.zeros((m, 2)),
-        radius=jax.random.uniform(k_radius, (m,), minval=cfg.radius_min, maxval=cfg.radius_max),
-        speed=jax.random.uniform(k_speed, (m,), minval=speed_min, maxval=speed_max),
+        radius=radius,
+        speed=speed,
         target=target,
-        active=active,
+        active=jnp.arange(m) < count,
         steps_on_target=jnp.zeros(m, jnp.int32),
     )
 
@@ -105,7 +108,7 @@ def step(key: jax.Array, crowd: CrowdState, cfg: CrowdConfig, spawn_points: jax.
 
     reached = jnp.linalg.norm(crowd.target - new_pos, axis=1) < cfg.target_tolerance
     retarget = reached | blocked | (crowd.steps_on_target >= cfg.stuck_steps)
-    fresh = spawn_points[jax.random.randint(key, (pos.shape[0],), 0, spawn_points.shape[0])]
+    fresh = spawn_points[hashrng.randint(hashrng.seed(key), jnp.arange(pos.shape[0]), spawn_points.shape[0])]
     return crowd._replace(
         position=new_pos,
         velocity=new_vel,

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from holonav_jax import crowd as crowd_lib
-from holonav_jax import level_pool, lidar, maps, observations, rewards, robot
+from holonav_jax import hashrng, level_pool, lidar, maps, observations, rewards, robot
 from holonav_jax.config import EnvConfig
 from holonav_jax.crowd import CrowdState
 from holonav_jax.level_pool import LevelPool
@@ -133,12 +133,18 @@ class NavEnv:
         levels = params.pool.levels
         h = w = self.config.map.size
 
+        table = levels.ray_table.reshape(-1)  # a flat index gathers much faster than a 4-D one on CPU
+        base = level_id * (h * w * 4)
+
         def laser_lookup(q, r, c):
-            return levels.ray_table[level_id, q, r, c]
+            return table[base + (r * w + c) * 4 + q]
+
+        distance = levels.distance.reshape(-1)
+        cell_base = level_id * (h * w)
 
         def distance_at(r, c):
             inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-            return jnp.where(inside, levels.distance[level_id, jnp.clip(r, 0, h - 1), jnp.clip(c, 0, w - 1)], 0.0)
+            return jnp.where(inside, distance[cell_base + jnp.clip(r, 0, h - 1) * w + jnp.clip(c, 0, w - 1)], 0.0)
 
         return laser_lookup, distance_at
 
@@ -156,11 +162,11 @@ class NavEnv:
         cfg = self.config
         k_level, k_crowd = jax.random.split(key)
         levels = params.pool.levels
-        level_id = jax.random.randint(k_level, (), 0, cfg.pool_size)
+        level_id = hashrng.randint(hashrng.seed(k_level), 0, cfg.pool_size)
         start, goal = levels.start[level_id], levels.goal[level_id]
         row = level_pool.stage_row(params.stages, levels.stage[level_id])
         crowd = crowd_lib.spawn(k_crowd, cfg.crowd, levels.spawn_points[level_id], row.dynamic,
-                                row.dynamic_speed_min, row.dynamic_speed_max, start[:2])
+                                row.dynamic_speed_min, row.dynamic_speed_max)
         dx, dy = lidar.beam_directions(start[2], cfg.laser.num_beams)
         scan = jnp.minimum(levels.start_scan[level_id], lidar.circle_ranges(start[0], start[1], dx, dy, crowd.circles()))
         scan = jnp.clip(scan, 0.0, cfg.laser.max_range)

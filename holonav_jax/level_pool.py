@@ -25,12 +25,12 @@ class Level(NamedTuple):
     known: jax.Array  # bool[H, W]: what the global planner is given (walls + known obstacles)
     occupied: jax.Array  # bool[H, W]: known + unknown static obstacles, what the laser sees
     distance: jax.Array  # f32[H, W]: metres from each cell centre to the nearest occupied cell
-    ray_table: jax.Array  # uint32[4, H, W]: the laser's acceleration table of `occupied`
+    ray_table: jax.Array  # uint16[H, W, 4]: the laser's acceleration table of `occupied`
     goal_geodesic: jax.Array  # f32[H, W]: metres to the goal for the robot's centre, inf = unreachable
     start: jax.Array  # f32[3]: start pose (x, y, theta)
     goal: jax.Array  # f32[2]: goal position (x, y)
     start_scan: jax.Array  # f32[num_beams]: scan of the static obstacles from `start`
-    spawn_points: jax.Array  # f32[P, 2]: free points (crowd spawns and targets)
+    spawn_points: jax.Array  # f32[P, 2]: free points >= crowd.robot_clearance from start (crowd spawns, targets)
     stage: jax.Array  # int32: curriculum stage 1..7 the level was made for
     valid: jax.Array  # bool: start and goal joined within the generation attempts
 
@@ -77,7 +77,10 @@ def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow) -> Level:
     jitter = jax.random.uniform(k_jitter, (2,), minval=-0.45, maxval=0.45) * res
     heading = jax.random.uniform(k_heading, (), minval=-math.pi, maxval=math.pi)
     start = jnp.concatenate([_cell_centre(start_r, start_c, res) + jitter, heading[None]])
-    spawn_r, spawn_c = _sample_cell(k_spawn, distance > cfg.map.spawn_clearance, (cfg.map.num_spawn_points,))
+    # Crowd spawn points: free for the largest member and away from this level's (fixed) start.
+    far_from_start = jnp.hypot(x - start[0], y - start[1]) >= cfg.crowd.robot_clearance
+    spawn_r, spawn_c = _sample_cell(k_spawn, (distance > cfg.map.spawn_clearance) & far_from_start,
+                                    (cfg.map.num_spawn_points,))
     table = lidar.ray_tables(grids.occupied, cfg.run_cap)
     start_scan, _ = lidar.cast(lidar.table_lookup(table), grids.occupied.shape, res, start,
                                cfg.laser.num_beams, cfg.laser.max_range, cfg.laser.max_march_iters)

@@ -22,10 +22,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-# Bit layout of a packed table entry.
-_SQUARE_SHIFT, _ROW_SHIFT, _COL_SHIFT = 0, 8, 16
-_FIELD = 255
-_MIN_DIR = 1e-7  # |cos| / |sin| below this is treated as this (avoids 1/0 along the axes)
+# Bit layout of a packed (uint16) table entry: three 5-bit fields.
+_SQUARE_SHIFT, _ROW_SHIFT, _COL_SHIFT = 0, 5, 10
+_FIELD = 31
+_MIN_DIR = 1e-7
+# The marcher packs (row, col) into one int32: row << _CELL_BITS | col; _DONE marks a resolved beam.
+_CELL_BITS = 15
+_CELL_STRIDE = 1 << _CELL_BITS
+_DONE = -1  # |cos| / |sin| below this is treated as this (avoids 1/0 along the axes)
 
 
 def _shift(a: jax.Array, dr: int, dc: int) -> jax.Array:
@@ -36,12 +40,13 @@ def _shift(a: jax.Array, dr: int, dc: int) -> jax.Array:
 
 
 def ray_tables(occupied: jax.Array, cap: int) -> jax.Array:
-    """uint32[4, H, W]: the laser's acceleration table of a grid (see the module docstring).
+    """uint16[H, W, 4]: the laser's acceleration table of a grid (see the module docstring).
 
-    Quadrant `q = 2 * (dir_y > 0) + (dir_x > 0)`. Entry bits 0-7: free-square side (cells; 0 marks an
-    occupied cell), bits 8-15: free run along the row, bits 16-23: free run along the column, all
-    counted from the cell itself and capped at `cap` (<= 255; a capped value is still a safe bound).
-    Cells outside the grid count as occupied, so no run leaves the grid.
+    Quadrant `q = 2 * (dir_y > 0) + (dir_x > 0)` is the last axis, so the four entries of a cell share a
+    cache line (a small table matters: the march is bound by memory traffic). Entry bits 0-4: free-square
+    side (cells; 0 marks an occupied cell), bits 5-9: free run along the row, bits 10-14: free run along
+    the column, all counted from the cell itself and capped at `cap` (<= 31; a capped value is still a
+    safe bound, it only costs an extra jump). Cells outside the grid count as occupied.
     """
     if not 1 <= cap <= _FIELD:
         raise ValueError(f"cap must be in 1..{_FIELD}, got {cap}")
@@ -60,8 +65,8 @@ def ray_tables(occupied: jax.Array, cap: int) -> jax.Array:
             row_run = grow(lambda v: _shift(v, 0, sx))
             col_run = grow(lambda v: _shift(v, sy, 0))
             packed = (square << _SQUARE_SHIFT) | (row_run << _ROW_SHIFT) | (col_run << _COL_SHIFT)
-            tables.append(packed.astype(jnp.uint32))
-    return jnp.stack(tables)
+            tables.append(packed.astype(jnp.uint16))
+    return jnp.stack(tables, axis=-1)
 
 
 Lookup = Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
@@ -72,11 +77,11 @@ def march(lookup: Lookup, shape: tuple[int, int], x0: jax.Array, y0: jax.Array, 
     """Distance (in cells) along each ray to the first occupied cell, at most `max_cells`.
 
     Args:
-      lookup: `(quadrant, row, col) -> uint32` entries of `ray_tables` (vectorised over beams).
+      lookup: `(quadrant, row, col) -> uint16` entries of `ray_tables` (vectorised over beams).
       shape: (H, W) of the grid.
       x0, y0: ray origin in cell units (scalars: all beams share it).
       dx, dy: f32[B] unit directions.
-      max_cells: range limit in cells.
+      max_cells: range limit in cells, a scalar or f32[B] (e.g. the distance to a circle already hit).
       max_iters: safety cap of jumps; see `LaserConfig.max_march_iters`.
     Returns:
       (f32[B] distances in cells, int32 number of jumps the slowest beam needed).
@@ -89,51 +94,73 @@ def march(lookup: Lookup, shape: tuple[int, int], x0: jax.Array, y0: jax.Array, 
     sx = jnp.where(east, 1, -1)
     sy = jnp.where(north, 1, -1)
     inv_dx, inv_dy = 1.0 / dx, 1.0 / dy
+    # The vertical boundary n cells ahead of column c is at x = c + n (east) or c + 1 - n (west); the ray
+    # reaches it at t = c * inv_dx + off_x + n * |inv_dx|. Same for rows.
+    off_x = (jnp.where(east, 0.0, 1.0) - x0) * inv_dx
+    off_y = (jnp.where(north, 0.0, 1.0) - y0) * inv_dy
+    step_x, step_y = jnp.abs(inv_dx), jnp.abs(inv_dy)
     quadrant = 2 * north.astype(jnp.int32) + east.astype(jnp.int32)
     n_beams = dx.shape[0]
     c0 = jnp.floor(x0).astype(jnp.int32)
     r0 = jnp.floor(y0).astype(jnp.int32)
     outside0 = (r0 < 0) | (r0 >= h) | (c0 < 0) | (c0 >= w)
+    max_cells = jnp.broadcast_to(jnp.asarray(max_cells, jnp.float32), (n_beams,))
+    # State: t (cells travelled) and the packed cell the ray stands in, _DONE once it is resolved. Two
+    # arrays only: XLA duplicates the body's arithmetic into every output's fusion.
     t = jnp.where(outside0, max_cells, jnp.zeros(n_beams))
-    r = jnp.full(n_beams, r0)
-    c = jnp.full(n_beams, c0)
-    done = jnp.full(n_beams, outside0)
-
-    def t_at_x(n, c):  # ray parameter where it crosses the vertical boundary `n` cells ahead of col c
-        return (jnp.where(east, c + n, c + 1 - n).astype(jnp.float32) - x0) * inv_dx
-
-    def t_at_y(n, r):
-        return (jnp.where(north, r + n, r + 1 - n).astype(jnp.float32) - y0) * inv_dy
+    cell = jnp.full(n_beams, jnp.where(outside0, _DONE, r0 * _CELL_STRIDE + c0))
+    # Materialise the loop invariants once: without the barrier XLA may fuse (and so recompute) them
+    # inside every iteration of the loop body.
+    dy, dx, inv_dx, inv_dy, off_x, off_y, step_x, step_y, sx, sy, quadrant, max_cells = jax.lax.optimization_barrier(
+        (dy, dx, inv_dx, inv_dy, off_x, off_y, step_x, step_y, sx, sy, quadrant, max_cells))
 
     def body(state):
-        t, r, c, done, it = state
-        v = lookup(quadrant, jnp.clip(r, 0, h - 1), jnp.clip(c, 0, w - 1))
-        k = ((v >> _SQUARE_SHIFT) & _FIELD).astype(jnp.int32)
-        a = ((v >> _ROW_SHIFT) & _FIELD).astype(jnp.int32)
-        b = ((v >> _COL_SHIFT) & _FIELD).astype(jnp.int32)
-        finished = done | (k == 0) | (t >= max_cells)
+        t, cell, it = state
+        active = cell != _DONE
+        r = jnp.clip(cell >> _CELL_BITS, 0, h - 1)
+        c = jnp.clip(cell & (_CELL_STRIDE - 1), 0, w - 1)
+        v = lookup(quadrant, r, c).astype(jnp.int32)
+        k = (v >> _SQUARE_SHIFT) & _FIELD
+        a = (v >> _ROW_SHIFT) & _FIELD
+        b = (v >> _COL_SHIFT) & _FIELD
+        stop = ~active | (k == 0) | (t >= max_cells)  # resolved, hit (occupied cell), or out of range
         # Exits of the three free regions: the square, the row strip, the column strip.
-        sq_x, sq_y = t_at_x(k, c), t_at_y(k, r)
-        row_x, row_y = t_at_x(a, c), t_at_y(1, r)
-        col_x, col_y = t_at_x(1, c), t_at_y(b, r)
+        tx = c.astype(jnp.float32) * inv_dx + off_x
+        ty = r.astype(jnp.float32) * inv_dy + off_y
+        sq_x, sq_y = tx + k * step_x, ty + k * step_y
+        row_x, row_y = tx + a * step_x, ty + step_y
+        col_x, col_y = tx + step_x, ty + b * step_y
         sq_t, row_t, col_t = jnp.minimum(sq_x, sq_y), jnp.minimum(row_x, row_y), jnp.minimum(col_x, col_y)
         use_sq = (sq_t >= row_t) & (sq_t >= col_t)
         use_row = ~use_sq & (row_t >= col_t)
         t_new = jnp.where(use_sq, sq_t, jnp.where(use_row, row_t, col_t))
         via_x = jnp.where(use_sq, sq_x <= sq_y, jnp.where(use_row, row_x <= row_y, col_x <= col_y))
         cells = jnp.where(use_sq, k, jnp.where(use_row, jnp.where(via_x, a, 1), jnp.where(via_x, 1, b)))
-        r_new = jnp.where(via_x, jnp.floor(y0 + t_new * dy).astype(jnp.int32), r + sy * cells)
-        c_new = jnp.where(via_x, c + sx * cells, jnp.floor(x0 + t_new * dx).astype(jnp.int32))
+        # The coordinate along the exit side comes from a floor at the crossing point; near a corner,
+        # rounding could put it outside the region just crossed and make the ray step back and forth.
+        # Clamping it into the region keeps (sx * col, sy * row) strictly advancing: the march ends.
+        rows_spanned = jnp.where(use_sq, k - 1, jnp.where(use_row, 0, b - 1))
+        cols_spanned = jnp.where(use_sq, k - 1, jnp.where(use_row, a - 1, 0))
+        r_cross = _clamp_ahead(jnp.floor(y0 + t_new * dy).astype(jnp.int32), r, sy, rows_spanned)
+        c_cross = _clamp_ahead(jnp.floor(x0 + t_new * dx).astype(jnp.int32), c, sx, cols_spanned)
+        r_new = jnp.where(via_x, r_cross, r + sy * cells)
+        c_new = jnp.where(via_x, c + sx * cells, c_cross)
         left_grid = (r_new < 0) | (r_new >= h) | (c_new < 0) | (c_new >= w)
-        t_next = jnp.where(left_grid, max_cells, t_new)
-        return (jnp.where(finished, t, t_next), jnp.where(finished, r, r_new), jnp.where(finished, c, c_new),
-                finished | left_grid, it + 1)
+        t_next = jnp.where(left_grid, max_cells, jnp.maximum(t_new, t))
+        cell_next = jnp.where(left_grid, _DONE, r_new * _CELL_STRIDE + c_new)
+        return jnp.where(stop, t, t_next), jnp.where(stop, _DONE, cell_next), it + 1
 
     def cond(state):
-        return jnp.any(~state[3]) & (state[4] < max_iters)
+        return jnp.any(state[1] != _DONE) & (state[2] < max_iters)
 
-    t, _, _, _, iters = jax.lax.while_loop(cond, body, (t, r, c, done, jnp.int32(0)))
+    t, _, iters = jax.lax.while_loop(cond, body, (t, cell, jnp.int32(0)))
     return jnp.minimum(t, max_cells), iters
+
+
+def _clamp_ahead(value: jax.Array, start: jax.Array, sign: jax.Array, span: jax.Array) -> jax.Array:
+    """`value` clamped to the cells from `start` to `start + sign * span`."""
+    end = start + sign * span
+    return jnp.clip(value, jnp.minimum(start, end), jnp.maximum(start, end))
 
 
 def beam_offsets(num_beams: int) -> tuple[np.ndarray, np.ndarray]:
@@ -159,13 +186,14 @@ def circle_ranges(px: jax.Array, py: jax.Array, dx: jax.Array, dy: jax.Array, ci
     oy = circles[:, 1] - py
     rad = circles[:, 2]
     c = ox * ox + oy * oy - rad * rad  # [K]; < 0 inside
-    b = dx[:, None] * ox[None, :] + dy[:, None] * oy[None, :]  # [B, K]
-    disc = b * b - c[None, :]
+    # [K, B] with the reduction over the leading axis: elementwise mins, which vectorise well on CPU.
+    b = ox[:, None] * dx[None, :] + oy[:, None] * dy[None, :]
+    disc = b * b - c[:, None]
     t = b - jnp.sqrt(jnp.maximum(disc, 0.0))
-    hit = (disc >= 0.0) & (b > 0.0)
-    t = jnp.where(c[None, :] <= 0.0, 0.0, jnp.where(hit, t, jnp.inf))
-    t = jnp.where(rad[None, :] > 0.0, t, jnp.inf)
-    return jnp.min(t, axis=1, initial=jnp.inf)
+    hit = (disc >= 0.0) & (b > 0.0) & (rad[:, None] > 0.0)
+    t = jnp.where(hit, t, jnp.inf)
+    t = jnp.where((c <= 0.0)[:, None] & (rad > 0.0)[:, None], 0.0, t)
+    return jnp.min(t, axis=0, initial=jnp.inf)
 
 
 def cast(lookup: Lookup, shape: tuple[int, int], resolution: float, pose: jax.Array, num_beams: int,
@@ -176,17 +204,20 @@ def cast(lookup: Lookup, shape: tuple[int, int], resolution: float, pose: jax.Ar
     `scan` with tables built on the spot.
     """
     dx, dy = beam_directions(pose[2], num_beams)
+    limit = jnp.full(num_beams, max_range, jnp.float32)
+    if circles is not None:  # circles first: a beam stops marching where it meets one
+        limit = jnp.minimum(limit, circle_ranges(pose[0], pose[1], dx, dy, circles))
+        dx, dy, limit = jax.lax.optimization_barrier((dx, dy, limit))
     cells, iters = march(lookup, shape, pose[0] / resolution, pose[1] / resolution, dx, dy,
-                         max_range / resolution, max_iters)
-    ranges = cells * resolution
-    if circles is not None:
-        ranges = jnp.minimum(ranges, circle_ranges(pose[0], pose[1], dx, dy, circles))
-    return jnp.clip(ranges, 0.0, max_range), iters
+                         limit / resolution, max_iters)
+    return jnp.clip(cells * resolution, 0.0, max_range), iters
 
 
 def table_lookup(tables: jax.Array) -> Lookup:
-    """A `lookup` reading a single grid's `ray_tables` output."""
-    return lambda q, r, c: tables[q, r, c]
+    """A `lookup` reading a single grid's `ray_tables` output (through a flat index: faster on CPU)."""
+    _, w, quadrants = tables.shape
+    flat = tables.reshape(-1)
+    return lambda q, r, c: flat[(r * w + c) * quadrants + q]
 
 
 def scan(occupied: jax.Array, resolution: float, pose: jax.Array, num_beams: int, max_range: float,

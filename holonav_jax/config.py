@@ -137,21 +137,25 @@ class EnvConfig:
         return self
 
     def replace(self, **overrides: Any) -> "EnvConfig":
-        """A copy with `overrides` applied: keys are field names (`stage`, `num_beams`) or dotted paths
-        (`laser.num_beams`). Leaf names are unique across sections, so the short form is unambiguous."""
+        """A copy with `overrides` applied: keys are dotted paths (`laser.num_beams`) or, where only one
+        section has that field, its short name (`num_beams`)."""
         return apply_overrides(self, overrides)
 
 
 SECTIONS = ("robot", "laser", "map", "crowd", "reward", "stages")
 
 
+_AMBIGUOUS = ("ambiguous", "")
+
+
 def _leaf_index(cfg: EnvConfig) -> dict[str, tuple[str | None, str]]:
+    """Setting name -> (section, field). Short names shared by two sections map to _AMBIGUOUS."""
     index: dict[str, tuple[str | None, str]] = {}
     for f in dataclasses.fields(cfg):
         if f.name in SECTIONS:
             for g in dataclasses.fields(getattr(cfg, f.name)):
                 index[f"{f.name}.{g.name}"] = (f.name, g.name)
-                index.setdefault(g.name, (f.name, g.name))
+                index[g.name] = _AMBIGUOUS if g.name in index else (f.name, g.name)
         else:
             index[f.name] = (None, f.name)
     return index
@@ -164,6 +168,9 @@ def apply_overrides(cfg: EnvConfig, overrides: Mapping[str, Any]) -> EnvConfig:
     for key, value in overrides.items():
         if key not in index:
             raise ValueError(f"unknown setting {key!r}; known settings: {sorted(k for k in index if '.' in k or index[k][0] is None)}")
+        if index[key] == _AMBIGUOUS:
+            sections = [k for k in index if k.endswith("." + key)]
+            raise ValueError(f"setting {key!r} is ambiguous: write one of {sections}")
         section, name = index[key]
         if section is None:
             top[name] = value

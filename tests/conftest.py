@@ -1,0 +1,46 @@
+"""Shared fixtures. Building a level pool compiles for a few seconds, so environments are shared."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+import holonav_jax
+
+
+@pytest.fixture(scope="session")
+def env7():
+    """Stage 7 (outdoor, known + unknown static, 16 dynamic), a small pool."""
+    return holonav_jax.make(agent=2, stage=7, pool_size=8)
+
+
+@pytest.fixture(scope="session")
+def env6():
+    """Stage 6 (indoor, all three obstacle kinds), a small pool."""
+    return holonav_jax.make(agent=2, stage=6, pool_size=8)
+
+
+def random_grid(rng: np.random.Generator, size: int, density: float, blobs: int = 0) -> np.ndarray:
+    """A random occupancy grid: scattered cells plus a few rectangles, with a border wall."""
+    g = rng.random((size, size)) < density
+    for _ in range(blobs):
+        r, c = rng.integers(0, size - 2, 2)
+        hh, ww = rng.integers(1, max(2, size // 5), 2)
+        g[r:r + hh, c:c + ww] = True
+    g[0, :] = g[-1, :] = g[:, 0] = g[:, -1] = True
+    return g
+
+
+def free_pose(rng: np.random.Generator, grid: np.ndarray, resolution: float) -> np.ndarray:
+    size = grid.shape[0]
+    while True:
+        x, y = rng.uniform(0.0, size * resolution, 2)
+        if not grid[int(y / resolution), int(x / resolution)]:
+            return np.array([x, y, rng.uniform(-np.pi, np.pi)], np.float32)
+
+
+def tree_allclose(a, b, atol=1e-5) -> bool:
+    leaves_a, leaves_b = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(leaves_a) == len(leaves_b) and all(
+        np.allclose(np.asarray(x), np.asarray(y), atol=atol, equal_nan=True) for x, y in zip(leaves_a, leaves_b))

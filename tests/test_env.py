@@ -1,0 +1,247 @@
+"""NavEnv: configuration errors, spaces, step semantics, auto-reset, determinism, crowd invariants."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import holonav_jax
+from holonav_jax import env as env_lib
+from holonav_jax import lidar
+from tests import oracles
+from tests.conftest import tree_allclose
+
+
+# ------------------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("overrides, setting", [
+    ({"stage": 0}, "stage"),
+    ({"stage": 8}, "stage"),
+    ({"robot.radius": -0.1}, "robot.radius"),
+    ({"radius": 0.0}, "robot.radius"),
+    ({"known_static": (0, 10, 30, 6, 10, 6, 8)}, "max_static"),
+    ({"stages.size": (20, 150, 200, 200, 200, 200, 200)}, "stages.size[1]"),
+    ({"stages.size": (100, 150, 200, 200, 200, 200, 300)}, "stages.size[7]"),
+    ({"size": 100}, "ambiguous"),
+    ({"crowd.max_dynamic": 4}, "stages.dynamic"),
+    ({"num_beams": 0}, "laser.num_beams"),
+    ({"agent": 7}, "agent"),
+    ({"no_such_setting": 1}, "no_such_setting"),
+])
+def test_impossible_config_fails_at_make_naming_the_setting(overrides, setting):
+    with pytest.raises(ValueError, match=setting.replace("[", r"\[").replace("]", r"\]")):
+        holonav_jax.make(**{"stage": 1, **overrides})
+
+
+# ------------------------------------------------------------------------------------- spaces
+def test_spaces(env7):
+    env, params = env7
+    obs_space, act_space = env.observation_space(params), env.action_space(params)
+    assert obs_space.shape == (362,) and act_space.shape == (2,)
+    np.testing.assert_allclose(act_space.low, [0.0, -2.0])
+    np.testing.assert_allclose(act_space.high, [1.0, 2.0])
+    assert obs_space.high[0] == 3.5 and obs_space.low[361] == pytest.approx(-math.pi)
+
+
+# ------------------------------------------------------------------------------------- helpers
+def batch_reset(env, params, n, seed=0):
+    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(jax.random.PRNGKey(seed), n), params)
+
+
+def full_scan(params, level_id, pose, circles):
+    occupied = params.pool.levels.occupied[level_id]
+    return np.asarray(lidar.scan(occupied, 0.1, pose, 360, 3.5, circles))
+
+
+_step = {}
+
+
+def jit_step(env):
+    if env not in _step:
+        _step[env] = jax.jit(env.step)
+    return _step[env]
+
+
+# ------------------------------------------------------------------------------------- reset / step
+def test_reset_observation_is_the_scan_at_the_start(env7):
+    env, params = env7
+    obs, state = batch_reset(env, params, 4)
+    levels = params.pool.levels
+    for i in range(4):
+        lid = int(state.level_id[i])
+        np.testing.assert_allclose(state.pose[i], levels.start[lid])
+        scan = full_scan(params, lid, state.pose[i], state.crowd.circles()[i])
+        np.testing.assert_allclose(obs[i, :360], scan, atol=1e-5)  # cached static scan + crowd == full scan
+        goal = levels.goal[lid]
+        assert float(obs[i, 360]) == pytest.approx(math.dist(np.asarray(goal), np.asarray(state.pose[i, :2])), rel=1e-5)
+
+
+def test_step_observation_matches_the_oracle_laser(env7):
+    env, params = env7
+    obs, state = batch_reset(env, params, 1, seed=3)
+    state = jax.tree_util.tree_map(lambda a: a[0], state)
+    key = jax.random.PRNGKey(7)
+    for _ in range(5):
+        key, k = jax.random.split(key)
+        obs, state, *_ = jit_step(env)(k, state, jnp.array([0.5, 0.4]), params)
+    occupied = np.asarray(params.pool.levels.occupied[state.level_id])
+    circles = np.asarray(state.crowd.circles())
+    want = oracles.laser(occupied, 0.1, np.asarray(state.pose, np.float64), 360, 3.5, circles.astype(np.float64))
+    np.testing.assert_allclose(obs[:360], want, atol=1e-3)
+
+
+def test_reward_terms_sum_to_reward_and_outcomes_are_flags(env7):
+    env, params = env7
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    _, _, reward, terminated, truncated, info = jit_step(env)(jax.random.PRNGKey(1), state, jnp.array([0.6, 0.0]), params)
+    assert float(reward) == pytest.approx(sum(float(v) for v in info["reward_terms"].values()), abs=1e-5)
+    assert set(info["reward_terms"]) == {"goal", "collision", "approach", "safe_distance", "time"}
+    for flag in ("success", "collision", "timeout"):
+        assert info[flag].dtype == jnp.bool_
+    assert info["final_observation"].shape == (362,)
+
+
+def test_collision_terminates_with_penalty(env7):
+    env, params = env7
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    # 0.25 m from the border wall (cells of column 0 end at x = 0.1): the 0.3 m robot overlaps it.
+    state = state._replace(pose=jnp.array([0.35, 10.05, 0.0]))
+    _, new_state, reward, terminated, truncated, info = jit_step(env)(jax.random.PRNGKey(1), state, jnp.zeros(2), params)
+    assert bool(info["collision"]) and bool(terminated) and not bool(truncated)
+    assert float(info["reward_terms"]["collision"]) == -50.0
+    assert int(new_state.step) == 0  # auto-reset
+
+
+def test_reaching_the_goal_is_a_success(env7):
+    env, params = env7
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    goal = params.pool.levels.goal[state.level_id]
+    state = state._replace(pose=jnp.array([goal[0] - 0.1, goal[1], 0.0]), crowd=state.crowd._replace(
+        active=jnp.zeros_like(state.crowd.active)))
+    _, _, reward, terminated, _, info = jit_step(env)(jax.random.PRNGKey(1), state, jnp.zeros(2), params)
+    assert bool(info["success"]) and bool(terminated)
+    assert float(info["reward_terms"]["goal"]) == 45.0
+
+
+def test_truncation_auto_reset_and_final_observation(env7):
+    env, params = env7
+    params = params._replace(max_steps=jnp.int32(3))  # a number in params: no recompilation
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    state = state._replace(crowd=state.crowd._replace(active=jnp.zeros_like(state.crowd.active)))
+    key = jax.random.PRNGKey(2)
+    for t in range(3):
+        key, k = jax.random.split(key)
+        pre = state
+        obs, state, _, terminated, truncated, info = jit_step(env)(k, state, jnp.zeros(2), params)
+        assert bool(truncated) == (t == 2) and not bool(terminated)
+    # The final observation is the one of the last step before the reset ...
+    k_step, _ = jax.random.split(k)
+    direct_obs = jax.jit(env.step_env)(k_step, pre, jnp.zeros(2), params)[0]
+    np.testing.assert_allclose(info["final_observation"], direct_obs, atol=1e-6)
+    # ... and the returned observation / state start a new episode on a pool level.
+    assert int(state.step) == 0 and float(state.path_length) == 0.0
+    np.testing.assert_allclose(state.pose, params.pool.levels.start[state.level_id])
+    np.testing.assert_allclose(obs[:360], full_scan(params, state.level_id, state.pose, state.crowd.circles()), atol=1e-5)
+
+
+def test_same_seed_same_result_and_seeds_differ(env7):
+    env, params = env7
+    def run(seed):
+        obs, state = batch_reset(env, params, 8, seed)
+        step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+        keys = jax.random.split(jax.random.PRNGKey(seed + 100), 8)
+        return step(keys, state, jnp.tile(jnp.array([0.7, 0.3]), (8, 1)), params)
+    a, b, c = run(0), run(0), run(1)
+    assert tree_allclose(a, b, atol=0)
+    assert not np.allclose(a[0], c[0])
+
+
+def test_pool_seed_changes_levels():
+    _, p0 = holonav_jax.make(stage=1, pool_size=2, pool_seed=0)
+    _, p1 = holonav_jax.make(stage=1, pool_size=2, pool_seed=1)
+    assert not np.allclose(p0.pool.levels.start, p1.pool.levels.start)
+
+
+def test_jit_and_no_jit_agree(env7):
+    env, params = env7
+    _, state = env.reset(jax.random.PRNGKey(4), params)
+    action = jnp.array([0.8, -0.5])
+    jitted = jit_step(env)(jax.random.PRNGKey(5), state, action, params)
+    with jax.disable_jit():
+        eager = env.step(jax.random.PRNGKey(5), state, action, params)
+    assert tree_allclose(jitted, eager, atol=1e-4)
+
+
+def test_vmap_and_python_loop_agree(env7):
+    env, params = env7
+    obs, state = batch_reset(env, params, 4, seed=9)
+    keys = jax.random.split(jax.random.PRNGKey(11), 4)
+    actions = jnp.array([[0.2, 0.1], [1.0, -2.0], [0.0, 0.0], [0.5, 1.5]])
+    batched = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))(keys, state, actions, params)
+    for i in range(4):
+        single = jit_step(env)(keys[i], jax.tree_util.tree_map(lambda a: a[i], state), actions[i], params)
+        assert tree_allclose(single, jax.tree_util.tree_map(lambda a: a[i], batched), atol=1e-5)
+
+
+# ------------------------------------------------------------------------------------- crowd
+def test_crowd_spawns_clear_of_walls_and_robot(env6):
+    env, params = env6
+    _, state = batch_reset(env, params, 16, seed=1)
+    levels = jax.device_get(params.pool.levels)
+    crowd = jax.device_get(state.crowd)
+    assert (crowd.active.sum(axis=1) == 13).all()  # stage 6 has 13 dynamic obstacles
+    for i in range(16):
+        occ, start = levels.occupied[state.level_id[i]], np.asarray(state.pose[i, :2])
+        for j in np.nonzero(crowd.active[i])[0]:
+            x, y = crowd.position[i, j]
+            assert oracles.point_clearance(occ, 0.1, x, y) >= crowd.radius[i, j]
+            assert math.hypot(x - start[0], y - start[1]) >= 1.0
+
+
+def test_crowd_moves_and_never_enters_walls(env6):
+    env, params = env6
+    n, steps = 8, 150
+    _, state = batch_reset(env, params, n, seed=2)
+    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    @jax.jit
+    def rollout(state, key):
+        def body(s, k):
+            ka, ks = jax.random.split(k)
+            a = jax.random.uniform(ka, (n, 2), minval=jnp.array([0.0, -2.0]), maxval=jnp.array([1.0, 2.0]))
+            _, s, *_ = step(jax.random.split(ks, n), s, a, params)
+            return s, (s.crowd.position, s.crowd.radius, s.crowd.active, s.level_id, jnp.linalg.norm(s.crowd.velocity, axis=-1))
+        return jax.lax.scan(body, state, jax.random.split(key, steps))[1]
+
+    pos, rad, active, lid, speed = jax.device_get(rollout(state, jax.random.PRNGKey(3)))
+    levels = jax.device_get(params.pool.levels)
+    cells = {l: np.argwhere(levels.occupied[l]) for l in np.unique(lid)}
+    worst = np.inf
+    for t in range(steps):
+        for i in range(n):
+            rc = cells[lid[t, i]]
+            for j in np.nonzero(active[t, i])[0]:
+                x, y = pos[t, i, j]
+                gx = np.maximum(np.maximum(rc[:, 1] * 0.1 - x, x - (rc[:, 1] + 1) * 0.1), 0)
+                gy = np.maximum(np.maximum(rc[:, 0] * 0.1 - y, y - (rc[:, 0] + 1) * 0.1), 0)
+                worst = min(worst, float(np.sqrt(np.min(gx * gx + gy * gy))) - rad[t, i, j])
+    assert worst >= 0.0, f"a crowd member overlapped a static obstacle by {-worst:.3f} m"
+    assert speed.max() <= 0.6 + 1e-5  # stage speeds are 0.3-0.6 m/s
+    moved = np.linalg.norm(pos[-1] - pos[0], axis=-1)[active[-1] & active[0] & (lid[-1] == lid[0])[:, None]]
+    assert moved.mean() > 0.5
+
+
+# ------------------------------------------------------------------------------------- pool
+def test_refresh_replaces_round_robin_and_rebuild_switches_stage(env7):
+    env, params = env7
+    fresh = jax.jit(lambda k, p: env_lib.refresh_pool(env, k, p, 2))(jax.random.PRNGKey(9), params)
+    old, new = params.pool.levels, fresh.pool.levels
+    assert int(fresh.pool.cursor) == 2
+    assert not np.allclose(old.start[:2], new.start[:2])
+    np.testing.assert_array_equal(old.occupied[2:], new.occupied[2:])
+    rebuilt = jax.jit(lambda k, p, s: env_lib.rebuild_pool(env, k, p, s))(jax.random.PRNGKey(1), params, jnp.int32(3))
+    assert int(rebuilt.stage) == 3 and (np.asarray(rebuilt.pool.levels.stage) == 3).all()
+    assert bool(rebuilt.pool.levels.valid.all())

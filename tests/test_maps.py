@@ -1,0 +1,103 @@
+"""Level generation: distance transform, the three map kinds, connectivity and spawn clearance."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from holonav_jax import env as env_lib
+from holonav_jax import maps
+from holonav_jax.config import INDOOR, MIXED, OUTDOOR, EnvConfig
+from tests import oracles
+
+
+def test_distance_transform_matches_brute_force():
+    rng = np.random.default_rng(0)
+    for density in (0.01, 0.05, 0.2):
+        grid = rng.random((30, 30)) < density
+        grid[0, 0] = True
+        got = np.asarray(maps.distance_transform(jnp.asarray(grid), 0.1))
+        np.testing.assert_allclose(got, oracles.distance_transform(grid, 0.1), atol=1e-6)
+    assert np.all(np.isinf(np.asarray(maps.distance_transform(jnp.zeros((5, 5), bool), 0.1))))
+
+
+@pytest.fixture(scope="module")
+def pools():
+    """A 16-level pool of every stage, from one compiled builder."""
+    cfg = EnvConfig(pool_size=16).validate()
+    build = env_lib._build_pool_jit(cfg)
+    stages = env_lib.stage_table(cfg)
+    return cfg, {s: jax.device_get(build(jax.random.PRNGKey(s), stages, jnp.int32(s)).levels) for s in range(1, 8)}
+
+
+def test_every_level_is_valid_and_connected(pools):
+    cfg, by_stage = pools
+    res, radius = cfg.map.resolution, cfg.robot.radius
+    for stage, levels in by_stage.items():
+        assert levels.valid.all(), f"stage {stage}"
+        assert (levels.stage == stage).all()
+        for i in range(len(levels.valid)):
+            occupied = levels.occupied[i]
+            # Independent check: Dijkstra over cells whose centre keeps the robot clear of every obstacle.
+            traversable = oracles_traversable(occupied, res, radius)
+            goal_rc = (int(levels.goal[i, 1] / res), int(levels.goal[i, 0] / res))
+            start_rc = (int(levels.start[i, 1] / res), int(levels.start[i, 0] / res))
+            geo = oracles.dijkstra(traversable, goal_rc, res)
+            assert np.isfinite(geo[start_rc]), f"stage {stage} level {i}: start cannot reach the goal"
+            np.testing.assert_allclose(levels.goal_geodesic[i][start_rc], geo[start_rc], rtol=1e-5)
+            straight = math.dist(levels.start[i, :2], levels.goal[i])
+            row = cfg.stages
+            assert row.goal_distance_min[stage - 1] - 0.1 <= straight <= row.goal_distance_max[stage - 1] + 0.1
+
+
+def oracles_traversable(occupied, res, radius):
+    dist = np.asarray(maps.distance_transform(jnp.asarray(occupied), res))
+    return dist > radius
+
+
+def test_nothing_spawns_inside_or_touching_an_obstacle(pools):
+    cfg, by_stage = pools
+    res = cfg.map.resolution
+    for stage, levels in by_stage.items():
+        for i in range(len(levels.valid)):
+            occ = levels.occupied[i]
+            sx, sy = levels.start[i, :2]
+            gx, gy = levels.goal[i]
+            assert oracles.point_clearance(occ, res, sx, sy) > cfg.robot.radius
+            assert oracles.point_clearance(occ, res, gx, gy) > cfg.robot.radius
+            for px, py in levels.spawn_points[i][::8]:
+                assert oracles.point_clearance(occ, res, px, py) > cfg.crowd.radius_max
+                assert math.hypot(px - sx, py - sy) >= cfg.crowd.robot_clearance
+
+
+def test_layers_and_map_kinds(pools):
+    cfg, by_stage = pools
+    size = cfg.map.size
+    for stage, levels in by_stage.items():
+        side = cfg.stages.size[stage - 1]
+        assert np.all(levels.occupied | ~levels.known), "known must be a subset of occupied"
+        # Outside the stage's area and on its border everything is occupied; inside there is free space.
+        assert levels.occupied[:, side - 1:, :].all() and levels.occupied[:, :, side - 1:].all()
+        assert levels.occupied[:, 0, :].all() and levels.occupied[:, :, 0].all()
+        inner = levels.occupied[:, 1:side - 1, 1:side - 1]
+        assert inner.mean() < 0.35
+        kind = cfg.stages.map_kind[stage - 1]
+        n_unknown = cfg.stages.unknown_static[stage - 1]
+        differs = (levels.occupied != levels.known).any(axis=(1, 2))
+        assert differs.all() if n_unknown else not differs.any()
+        if kind == OUTDOOR and cfg.stages.known_static[stage - 1] == 0:
+            assert not inner.any(), "stage 1 is empty"
+    # Indoor maps have long straight walls (rows or columns mostly occupied); outdoor maps do not.
+    def longest_wall(levels, side):
+        inner = levels.known[:, 1:side - 1, 1:side - 1]
+        return max(inner.mean(axis=1).max(), inner.mean(axis=2).max())
+    assert longest_wall(by_stage[4], 200) > 0.6 and longest_wall(by_stage[6], 200) > 0.6
+    assert longest_wall(by_stage[3], 200) < 0.3
+    # Mixed (stage 2): walls on the left half only.
+    mixed = by_stage[2].known[:, 1:149, 1:149]
+    assert cfg.stages.map_kind[1] == MIXED
+    assert mixed[:, :, :60].mean() > mixed[:, :, 90:].mean()

@@ -1,0 +1,56 @@
+"""Wavefront cost-to-go against Dijkstra, and its rules."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import numpy as np
+
+from holonav_jax import planner
+from tests import oracles
+
+RES = 0.1
+_cost_to_go = jax.jit(planner.cost_to_go, static_argnums=2)
+
+
+def test_matches_dijkstra_on_random_masks():
+    rng = np.random.default_rng(0)
+    for trial in range(12):
+        size = 40
+        free = rng.random((size, size)) > 0.15 + 0.05 * (trial % 4)
+        free_cells = np.argwhere(free)
+        goal = free_cells[rng.integers(len(free_cells))]
+        got = np.asarray(_cost_to_go(free, goal, RES))
+        want = oracles.dijkstra(free, tuple(goal), RES)
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+        finite = np.isfinite(want)
+        np.testing.assert_allclose(got[finite], want[finite], rtol=1e-5, atol=1e-5)
+
+
+def test_straight_and_diagonal_costs():
+    free = np.ones((10, 10), bool)
+    d = np.asarray(_cost_to_go(free, np.array([0, 0]), RES))
+    assert math.isclose(float(d[0, 7]), 0.7, rel_tol=1e-6)
+    assert math.isclose(float(d[5, 5]), 5 * math.sqrt(2) * RES, rel_tol=1e-6)
+    assert math.isclose(float(d[2, 5]), (2 * math.sqrt(2) + 3) * RES, rel_tol=1e-6)
+
+
+def test_no_corner_cutting_between_diagonal_obstacles():
+    """From (0,0) to (1,1) past occupied (0,1) and (1,0): the diagonal is forbidden -> unreachable."""
+    free = np.ones((2, 2), bool)
+    free[0, 1] = free[1, 0] = False
+    d = np.asarray(_cost_to_go(free, np.array([0, 0]), RES))
+    assert np.isinf(d[1, 1])
+    free[0, 1] = True  # one orthogonal neighbour free is still not enough for the diagonal
+    d = np.asarray(_cost_to_go(free, np.array([0, 0]), RES))
+    assert math.isclose(float(d[1, 1]), 2 * RES, rel_tol=1e-6)
+
+
+def test_unreachable_and_blocked_goal():
+    free = np.ones((8, 8), bool)
+    free[:, 4] = False  # a wall splits the map
+    d = np.asarray(_cost_to_go(free, np.array([3, 1]), RES))
+    assert np.all(np.isinf(d[:, 4:])) and np.all(np.isfinite(d[:, :4]))
+    d = np.asarray(_cost_to_go(free, np.array([3, 4]), RES))  # goal on the wall
+    assert np.all(np.isinf(d))

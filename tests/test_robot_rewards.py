@@ -1,0 +1,90 @@
+"""Unicycle kinematics, action clipping, exact clearance, reward terms, goal in polar form."""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from holonav_jax import observations, rewards, robot
+from holonav_jax.config import RewardConfig
+from tests import oracles
+
+LIMITS = robot.RobotLimits(*(jnp.float32(v) for v in (0.0, 1.0, 2.0, 0.3, 0.1)))
+
+
+def test_straight_and_arc_integration():
+    pose = robot.integrate(jnp.array([1.0, 2.0, math.pi / 2]), jnp.array([0.5, 0.0]), 0.1)
+    np.testing.assert_allclose(pose, [1.0, 2.05, math.pi / 2], atol=1e-6)
+    # A quarter circle of radius v / omega = 1 m in pi/2 seconds, starting at the origin facing +x.
+    pose = jnp.array([0.0, 0.0, 0.0])
+    for _ in range(10):
+        pose = robot.integrate(pose, jnp.array([1.0, 1.0]), math.pi / 20)
+    np.testing.assert_allclose(pose, [1.0, 1.0, math.pi / 2], atol=1e-5)
+
+
+def test_heading_wraps_to_minus_pi_pi():
+    pose = robot.integrate(jnp.array([0.0, 0.0, 3.1]), jnp.array([0.0, 2.0]), 0.1)
+    assert -math.pi <= float(pose[2]) < math.pi
+    assert float(pose[2]) == pytest.approx(3.3 - 2 * math.pi, abs=1e-5)
+
+
+def test_clip_action():
+    np.testing.assert_allclose(robot.clip_action(jnp.array([2.0, -5.0]), LIMITS), [1.0, -2.0])
+    np.testing.assert_allclose(robot.clip_action(jnp.array([-1.0, 0.5]), LIMITS), [0.0, 0.5])
+
+
+def test_static_clearance_is_exact_in_window():
+    rng = np.random.default_rng(0)
+    grid = rng.random((9, 9)) < 0.1
+    grid[4, 4] = False
+    for _ in range(20):
+        x, y = 5.0 + rng.uniform(0.4, 0.5), 3.0 + rng.uniform(0.4, 0.5)  # inside window cell (4, 4)
+        got = float(robot.static_clearance(jnp.asarray(grid), jnp.array([26, 46]), jnp.array([x, y]), 0.1, 0.3))
+        # The window starts at grid cell (26, 46): shift the oracle's coordinates accordingly.
+        want = min(oracles.point_clearance(grid, 0.1, x - 4.6, y - 2.6), 0.3)
+        assert got == pytest.approx(want, abs=1e-5)
+
+
+def test_crowd_clearance():
+    circles = jnp.array([[1.0, 0.0, 0.3], [0.0, 0.5, 0.0], [-2.0, 0.0, 0.5]])
+    assert float(robot.crowd_clearance(jnp.zeros(2), circles)) == pytest.approx(0.7)
+
+
+W = rewards.RewardParams.from_config(RewardConfig())
+
+
+def terms(prev=5.0, now=5.0, success=False, collision=False, nearest=2.0):
+    return {k: float(v) for k, v in rewards.reward_terms(W, jnp.float32(prev), jnp.float32(now), jnp.bool_(success),
+                                                          jnp.bool_(collision), jnp.float32(nearest)).items()}
+
+
+def test_goal_and_collision_terms():
+    assert terms(success=True)["goal"] == 45.0 and terms()["goal"] == 0.0
+    assert terms(collision=True)["collision"] == -50.0 and terms()["collision"] == 0.0
+
+
+def test_goal_approach_closer_and_farther():
+    assert terms(prev=5.0, now=4.9)["approach"] == pytest.approx(0.8 * 0.1, rel=1e-4)
+    assert terms(prev=5.0, now=5.1)["approach"] == pytest.approx(-0.6 * 0.1, rel=1e-4)
+    assert terms(prev=5.0, now=5.0)["approach"] == 0.0
+
+
+def test_safe_distance_threshold():
+    assert terms(nearest=0.344)["safe_distance"] == -1.25
+    assert terms(nearest=0.346)["safe_distance"] == 0.0
+
+
+def test_time_cost_defaults_to_zero_and_is_configurable():
+    assert terms()["time"] == 0.0
+    w = W._replace(time_cost=jnp.float32(0.01))
+    assert float(rewards.reward_terms(w, 1.0, 1.0, False, False, 2.0)["time"]) == pytest.approx(-0.01)
+
+
+def test_polar_goal():
+    rho, phi = observations.polar(jnp.array([1.0, 1.0, math.pi / 2]), jnp.array([0.0, 1.0]))
+    assert float(rho) == pytest.approx(1.0) and float(phi) == pytest.approx(math.pi / 2)
+    rho, phi = observations.polar(jnp.array([0.0, 0.0, 0.0]), jnp.array([-1.0, -1e-7]))
+    assert -math.pi <= float(phi) < math.pi

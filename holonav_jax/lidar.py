@@ -25,11 +25,12 @@ import numpy as np
 # Bit layout of a packed (uint16) table entry: three 5-bit fields.
 _SQUARE_SHIFT, _ROW_SHIFT, _COL_SHIFT = 0, 5, 10
 _FIELD = 31
-_MIN_DIR = 1e-7
-# The marcher packs (row, col) into one int32: row << _CELL_BITS | col; _DONE marks a resolved beam.
+_MIN_DIR = 1e-7  # |cos| / |sin| below this is treated as this (avoids 1/0 along the axes)
+# The marcher packs (row, col) into one int32, row << _CELL_BITS | col; negative values mark resolved beams.
 _CELL_BITS = 15
 _CELL_STRIDE = 1 << _CELL_BITS
-_DONE = -1  # |cos| / |sin| below this is treated as this (avoids 1/0 along the axes)
+_DONE = -1  # resolved: hit, out of range, or started outside the grid
+_LEFT_GRID = -2  # left the grid without a hit (reads max range)
 
 
 def _shift(a: jax.Array, dr: int, dc: int) -> jax.Array:
@@ -105,7 +106,7 @@ def march(lookup: Lookup, shape: tuple[int, int], x0: jax.Array, y0: jax.Array, 
     r0 = jnp.floor(y0).astype(jnp.int32)
     outside0 = (r0 < 0) | (r0 >= h) | (c0 < 0) | (c0 >= w)
     max_cells = jnp.broadcast_to(jnp.asarray(max_cells, jnp.float32), (n_beams,))
-    # State: t (cells travelled) and the packed cell the ray stands in, _DONE once it is resolved. Two
+    # State: t (cells travelled) and the packed cell the ray stands in, negative once resolved. Two
     # arrays only: XLA duplicates the body's arithmetic into every output's fusion.
     t = jnp.where(outside0, max_cells, jnp.zeros(n_beams))
     cell = jnp.full(n_beams, jnp.where(outside0, _DONE, r0 * _CELL_STRIDE + c0))
@@ -116,7 +117,7 @@ def march(lookup: Lookup, shape: tuple[int, int], x0: jax.Array, y0: jax.Array, 
 
     def body(state):
         t, cell, it = state
-        active = cell != _DONE
+        active = cell >= 0
         r = jnp.clip(cell >> _CELL_BITS, 0, h - 1)
         c = jnp.clip(cell & (_CELL_STRIDE - 1), 0, w - 1)
         v = lookup(quadrant, r, c).astype(jnp.int32)
@@ -146,15 +147,16 @@ def march(lookup: Lookup, shape: tuple[int, int], x0: jax.Array, y0: jax.Array, 
         r_new = jnp.where(via_x, r_cross, r + sy * cells)
         c_new = jnp.where(via_x, c + sx * cells, c_cross)
         left_grid = (r_new < 0) | (r_new >= h) | (c_new < 0) | (c_new >= w)
-        t_next = jnp.where(left_grid, max_cells, jnp.maximum(t_new, t))
-        cell_next = jnp.where(left_grid, _DONE, r_new * _CELL_STRIDE + c_new)
-        return jnp.where(stop, t, t_next), jnp.where(stop, _DONE, cell_next), it + 1
+        cell_next = jnp.where(left_grid, _LEFT_GRID, r_new * _CELL_STRIDE + c_new)
+        # t's update does not depend on the new cell (a ray leaving the grid is marked in `cell` and set
+        # to max range at the end), which keeps the floors and clamps out of t's fusion.
+        return jnp.where(stop, t, jnp.maximum(t_new, t)), jnp.where(stop, _DONE, cell_next), it + 1
 
     def cond(state):
-        return jnp.any(state[1] != _DONE) & (state[2] < max_iters)
+        return jnp.any(state[1] >= 0) & (state[2] < max_iters)
 
-    t, _, iters = jax.lax.while_loop(cond, body, (t, cell, jnp.int32(0)))
-    return jnp.minimum(t, max_cells), iters
+    t, cell, iters = jax.lax.while_loop(cond, body, (t, cell, jnp.int32(0)))
+    return jnp.where(cell == _LEFT_GRID, max_cells, jnp.minimum(t, max_cells)), iters
 
 
 def _clamp_ahead(value: jax.Array, start: jax.Array, sign: jax.Array, span: jax.Array) -> jax.Array:

@@ -38,9 +38,9 @@ class RobotConfig:
 class LaserConfig:
     num_beams: int = 360  # paper (static: observation shape)
     max_range: float = 3.5  # m, arena burger
-    # Safety cap of the ray marcher's iterations. The marcher is exact and stops as soon as every beam is
-    # resolved; measured on generated maps no beam needs more than ~12 iterations (experiments/bench_env.py
-    # prints the distribution). A beam still open at the cap keeps its proven lower bound.
+    # Safety cap of the ray marcher's jumps. The marcher is exact and stops as soon as every beam is
+    # resolved; on generated maps no beam needed more than 15 jumps (experiments/bench_env.py prints the
+    # maximum). A beam still open at the cap would keep its proven lower bound (never seen).
     max_march_iters: int = 48
 
 

@@ -150,7 +150,8 @@ def march(lookup: Lookup, shape: tuple[int, int], x0: jax.Array, y0: jax.Array, 
         cell_next = jnp.where(left_grid, _LEFT_GRID, r_new * _CELL_STRIDE + c_new)
         # t's update does not depend on the new cell (a ray leaving the grid is marked in `cell` and set
         # to max range at the end), which keeps the floors and clamps out of t's fusion.
-        return jnp.where(stop, t, jnp.maximum(t_new, t)), jnp.where(stop, _DONE, cell_next), it + 1
+        cell_out = jnp.where(stop, jnp.where(active, _DONE, cell), cell_next)  # keeps _LEFT_GRID marks
+        return jnp.where(stop, t, jnp.maximum(t_new, t)), cell_out, it + 1
 
     def cond(state):
         return jnp.any(state[1] >= 0) & (state[2] < max_iters)

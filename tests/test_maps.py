@@ -11,7 +11,7 @@ import pytest
 
 from holonav_jax import env as env_lib
 from holonav_jax import maps
-from holonav_jax.config import INDOOR, MIXED, OUTDOOR, EnvConfig
+from holonav_jax.config import MIXED, OUTDOOR, EnvConfig
 from tests import oracles
 
 
@@ -55,6 +55,7 @@ def test_every_level_is_valid_and_connected(pools):
 
 
 def oracles_traversable(occupied, res, radius):
+    # The distance transform itself is checked against brute force above (brute force on 200x200 is slow).
     dist = np.asarray(maps.distance_transform(jnp.asarray(occupied), res))
     return dist > radius
 
@@ -76,7 +77,6 @@ def test_nothing_spawns_inside_or_touching_an_obstacle(pools):
 
 def test_layers_and_map_kinds(pools):
     cfg, by_stage = pools
-    size = cfg.map.size
     for stage, levels in by_stage.items():
         side = cfg.stages.size[stage - 1]
         assert np.all(levels.occupied | ~levels.known), "known must be a subset of occupied"

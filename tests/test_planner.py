@@ -54,3 +54,51 @@ def test_unreachable_and_blocked_goal():
     assert np.all(np.isinf(d[:, 4:])) and np.all(np.isfinite(d[:, :4]))
     d = np.asarray(_cost_to_go(free, np.array([3, 4]), RES))  # goal on the wall
     assert np.all(np.isinf(d))
+
+
+# --------------------------------------------------------------------------------- global plan (trace)
+_plan = jax.jit(planner.plan, static_argnums=(1, 4, 5))
+
+
+def _inflated(known, radius):
+    from holonav_jax import maps
+    return np.asarray(maps.distance_transform(known, RES)) > radius
+
+
+def test_plan_length_matches_the_geodesic_and_stays_traversable():
+    rng = np.random.default_rng(3)
+    checked = 0
+    for trial in range(10):
+        known = np.zeros((60, 60), bool)
+        known[0, :] = known[-1, :] = known[:, 0] = known[:, -1] = True
+        for _ in range(12):
+            r, c = rng.integers(2, 50, 2)
+            known[r:r + rng.integers(2, 10), c:c + rng.integers(2, 10)] = True
+        trav = _inflated(known, 0.3)
+        cells = np.argwhere(trav)
+        start_rc, goal_rc = cells[rng.integers(len(cells))], cells[rng.integers(len(cells))]
+        geo = oracles.dijkstra(trav, tuple(goal_rc), RES)
+        if not np.isfinite(geo[tuple(start_rc)]) or geo[tuple(start_rc)] < 1.0:
+            continue
+        start_xy = (start_rc[::-1] + 0.5) * RES
+        goal_xy = (goal_rc[::-1] + 0.5) * RES
+        path, length = _plan(known, RES, start_xy, goal_xy, 0.3, 512)
+        path, length = np.asarray(path), int(length)
+        assert 2 <= length < 512
+        np.testing.assert_allclose(path[0], start_xy, atol=1e-5)
+        np.testing.assert_allclose(path[length - 1], goal_xy, atol=1e-5)
+        np.testing.assert_allclose(path[length:], np.broadcast_to(goal_xy, path[length:].shape), atol=1e-5)
+        traced = np.sum(np.linalg.norm(np.diff(path[:length], axis=0), axis=1))
+        assert abs(traced - geo[tuple(start_rc)]) <= 0.02 * geo[tuple(start_rc)]
+        rc = np.floor(path[:length, ::-1] / RES).astype(int)
+        assert trav[rc[:, 0], rc[:, 1]].all()
+        assert np.all(np.abs(np.diff(rc, axis=0)) <= 1)  # one cell per point, 8-connected
+        checked += 1
+    assert checked >= 5
+
+
+def test_plan_without_a_path_has_length_zero():
+    known = np.zeros((30, 30), bool)
+    known[:, 15] = True
+    _, length = _plan(known, RES, np.array([0.5, 1.5]), np.array([2.5, 1.5]), 0.3, 128)
+    assert int(length) == 0

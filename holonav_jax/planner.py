@@ -129,3 +129,40 @@ def plan(known: jax.Array, resolution: float, start_xy: jax.Array, goal_xy: jax.
     field = cost_to_go(traversable, to_cell(goal_xy), resolution)
     cells, length = trace(field, traversable, to_cell(start_xy), resolution, max_points)
     return (cells[:, ::-1].astype(jnp.float32) + 0.5) * resolution, length
+
+
+# ------------------------------------------------------------------------- features of a stored plan
+def arc_lengths(path: jax.Array) -> jax.Array:
+    """f32[P]: metres along `path` from its first point (padding repeats the last point, adding 0)."""
+    seg = jnp.linalg.norm(jnp.diff(path, axis=0), axis=1)
+    return jnp.concatenate([jnp.zeros(1, path.dtype), jnp.cumsum(seg)])
+
+
+def closest_point(path: jax.Array, length: jax.Array, xy: jax.Array) -> jax.Array:
+    """int32 index of the valid plan point nearest to `xy` (0 for an empty plan)."""
+    d2 = jnp.sum((path - xy) ** 2, axis=1)
+    d2 = jnp.where(jnp.arange(path.shape[0]) < jnp.maximum(length, 1), d2, jnp.inf)
+    return jnp.argmin(d2).astype(jnp.int32)
+
+
+def waypoints(path: jax.Array, length: jax.Array, start: jax.Array, count: int, spacing: int) -> jax.Array:
+    """f32[count, 2]: plan points `start, start + spacing, ...`; when the plan runs out, the last point
+    taken fills the rest (paper: every 5th point, 50 of them)."""
+    last = jnp.maximum(length, 1) - 1
+    last_taken = start + spacing * ((last - start) // spacing)
+    return path[jnp.minimum(start + spacing * jnp.arange(count), last_taken)]
+
+
+def subgoal(path: jax.Array, length: jax.Array, start: jax.Array, lookahead: float, goal_xy: jax.Array) -> jax.Array:
+    """f32[2]: the first plan point at least `lookahead` metres along the plan after `start`; the goal
+    itself when less than that remains."""
+    cum = arc_lengths(path)
+    idx = jnp.arange(path.shape[0])
+    ahead = (idx >= start) & (idx < length) & (cum - cum[start] >= lookahead)
+    return jnp.where(jnp.any(ahead), path[jnp.argmax(ahead)], goal_xy)
+
+
+def remaining_length(path: jax.Array, length: jax.Array, start: jax.Array) -> jax.Array:
+    """f32 metres along the plan from point `start` to its last point."""
+    cum = arc_lengths(path)
+    return cum[jnp.maximum(length, 1) - 1] - cum[start]

@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from holonav_jax import planner
 from tests import oracles
@@ -102,3 +104,40 @@ def test_plan_without_a_path_has_length_zero():
     known[:, 15] = True
     _, length = _plan(known, RES, np.array([0.5, 1.5]), np.array([2.5, 1.5]), 0.3, 128)
     assert int(length) == 0
+
+
+# --------------------------------------------------------------------------------- plan features
+def _line_plan(points=12, pad=20):
+    """A straight plan along x with 0.1 m spacing, padded with its last point."""
+    xs = np.arange(points) * 0.1
+    path = np.stack([xs, np.zeros(points)], 1)
+    path = np.concatenate([path, np.repeat(path[-1:], pad, 0)]).astype(np.float32)
+    return jnp.asarray(path), jnp.int32(points)
+
+
+def test_closest_point_ignores_padding():
+    path, length = _line_plan()
+    assert int(planner.closest_point(path, length, jnp.array([0.31, 0.2]))) == 3
+    assert int(planner.closest_point(path, length, jnp.array([5.0, 0.0]))) == 11
+
+
+def test_waypoints_every_fifth_point_padded_with_the_last_taken():
+    path, length = _line_plan()
+    wp = np.asarray(planner.waypoints(path, length, jnp.int32(0), 4, 5))
+    np.testing.assert_allclose(wp[:, 0], [0.0, 0.5, 1.0, 1.0], atol=1e-6)
+    wp = np.asarray(planner.waypoints(path, length, jnp.int32(3), 4, 5))
+    np.testing.assert_allclose(wp[:, 0], [0.3, 0.8, 0.8, 0.8], atol=1e-6)
+
+
+def test_subgoal_lookahead_and_goal_when_closer():
+    path, length = _line_plan()
+    goal = jnp.array([1.15, 0.0])
+    assert float(planner.subgoal(path, length, jnp.int32(0), 0.25, goal)[0]) == pytest.approx(0.3, abs=1e-6)
+    assert float(planner.subgoal(path, length, jnp.int32(4), 0.55, goal)[0]) == pytest.approx(1.0, abs=1e-6)
+    np.testing.assert_allclose(planner.subgoal(path, length, jnp.int32(8), 0.5, goal), goal)
+
+
+def test_remaining_length():
+    path, length = _line_plan()
+    assert float(planner.remaining_length(path, length, jnp.int32(3))) == pytest.approx(0.8, abs=1e-5)
+    assert float(planner.remaining_length(path, length, jnp.int32(11))) == pytest.approx(0.0, abs=1e-6)

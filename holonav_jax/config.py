@@ -78,6 +78,16 @@ class CrowdConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class PlanConfig:
+    """The global planner and what the agent is given of its plan (paper Table I)."""
+
+    max_points: int = 600  # plan points (one per cell) kept per level, static; a 20 m map needs < 500
+    num_waypoints: int = 50  # paper
+    waypoint_spacing: int = 5  # every 5th plan point, paper
+    subgoal_lookahead: float = 2.0  # m along the plan, DESIGN (arena-rosnav uses 2.3)
+
+
+@dataclasses.dataclass(frozen=True)
 class RewardConfig:
     """Paper Eq. 1-8. Terms not in issue "arena" (plan following, smoothness) come with the holistic stack."""
 
@@ -107,7 +117,7 @@ class StageTable:
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    agent: int = 2  # paper Table I (only agent 2 until the holistic stack lands)
+    agent: int = 2  # paper Table I: which planner outputs the agent observes (observations.LAYOUTS)
     stage: int = 1  # 1..7, the stage the level pool is built for
     episode_steps: int = 500  # steps until truncation, chosen for 20 m maps
     pool_size: int = 64  # levels in the pool, static
@@ -116,6 +126,7 @@ class EnvConfig:
     laser: LaserConfig = LaserConfig()
     map: MapConfig = MapConfig()
     crowd: CrowdConfig = CrowdConfig()
+    plan: PlanConfig = PlanConfig()
     reward: RewardConfig = RewardConfig()
     stages: StageTable = StageTable()
 
@@ -142,7 +153,7 @@ class EnvConfig:
         return apply_overrides(self, overrides)
 
 
-SECTIONS = ("robot", "laser", "map", "crowd", "reward", "stages")
+SECTIONS = ("robot", "laser", "map", "crowd", "plan", "reward", "stages")
 
 
 _AMBIGUOUS = ("ambiguous", "")
@@ -186,7 +197,20 @@ def _fail(setting: str, message: str) -> None:
 
 
 def _validate(cfg: EnvConfig) -> None:
-    r, las, m, cr, st = cfg.robot, cfg.laser, cfg.map, cfg.crowd, cfg.stages
+    r, las, m, cr, st, pl = cfg.robot, cfg.laser, cfg.map, cfg.crowd, cfg.stages, cfg.plan
+    if not 1 <= cfg.agent <= 6:
+        _fail("agent", f"must be in 1..6 (paper Table I), got {cfg.agent}")
+    if pl.max_points < 2:
+        _fail("plan.max_points", f"must be >= 2, got {pl.max_points}")
+    if pl.num_waypoints < 1:
+        _fail("plan.num_waypoints", f"must be >= 1, got {pl.num_waypoints}")
+    if pl.waypoint_spacing < 1:
+        _fail("plan.waypoint_spacing", f"must be >= 1, got {pl.waypoint_spacing}")
+    if (pl.num_waypoints - 1) * pl.waypoint_spacing >= pl.max_points:
+        _fail("plan.num_waypoints", f"{pl.num_waypoints} waypoints every {pl.waypoint_spacing} points do not fit "
+              f"plan.max_points ({pl.max_points})")
+    if pl.subgoal_lookahead < 0:
+        _fail("plan.subgoal_lookahead", f"must be >= 0, got {pl.subgoal_lookahead}")
     if not 1 <= cfg.stage <= NUM_STAGES:
         _fail("stage", f"must be in 1..{NUM_STAGES}, got {cfg.stage}")
     if cfg.episode_steps < 1:

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from holonav_jax import crowd as crowd_lib
-from holonav_jax import hashrng, level_pool, lidar, maps, observations, rewards, robot
+from holonav_jax import hashrng, level_pool, lidar, maps, observations, planner, rewards, robot
 from holonav_jax.config import EnvConfig
 from holonav_jax.crowd import CrowdState
 from holonav_jax.level_pool import LevelPool
@@ -37,6 +37,7 @@ class EnvParams(NamedTuple):
     reward: RewardParams  # reward weights
     robot: RobotLimits  # velocity limits, goal radius, dt
     max_steps: jax.Array  # int32: steps until an episode is truncated
+    subgoal_lookahead: jax.Array  # f32 metres along the plan
     pool: LevelPool  # the levels resets draw from
 
 
@@ -74,8 +75,6 @@ class NavEnv:
 
     def __init__(self, config: EnvConfig):
         self.config = config.validate()
-        if config.agent not in observations.SUPPORTED_AGENTS:
-            raise ValueError(f"agent: {config.agent} is not available yet; supported: {observations.SUPPORTED_AGENTS}")
 
     # ------------------------------------------------------------------------------------ parameters
     def default_params(self, key: jax.Array | None = None) -> EnvParams:
@@ -93,17 +92,20 @@ class NavEnv:
         r = cfg.robot
         limits = RobotLimits(*(jnp.float32(v) for v in (r.v_min, r.v_max, r.omega_max, r.goal_radius, r.dt)))
         return EnvParams(stages=stages, stage=stage, reward=RewardParams.from_config(cfg.reward), robot=limits,
-                         max_steps=jnp.int32(cfg.episode_steps), pool=pool)
+                         max_steps=jnp.int32(cfg.episode_steps),
+                         subgoal_lookahead=jnp.float32(cfg.plan.subgoal_lookahead), pool=pool)
 
     def observation_space(self, params: EnvParams) -> Box:
         cfg = self.config
-        n = observations.size(cfg.agent, cfg.laser.num_beams)
+        n = observations.size(cfg.agent, cfg.laser.num_beams, cfg.plan.num_waypoints)
         low, high = np.zeros(n, np.float32), np.zeros(n, np.float32)
-        for name, idx in observations.layout(cfg.agent, cfg.laser.num_beams).items():
+        diagonal = np.sqrt(2.0) * cfg.map.size * cfg.map.resolution
+        for name, idx in observations.layout(cfg.agent, cfg.laser.num_beams, cfg.plan.num_waypoints).items():
             if name == "scan":
                 high[idx] = cfg.laser.max_range
+            elif name == "plan_length":
+                high[idx] = np.sqrt(2.0) * cfg.plan.max_points * cfg.map.resolution
             else:  # (rho, phi) pairs
-                diagonal = np.sqrt(2.0) * cfg.map.size * cfg.map.resolution
                 low[idx] = np.tile([0.0, -np.pi], (idx.stop - idx.start) // 2)
                 high[idx] = np.tile([diagonal, np.pi], (idx.stop - idx.start) // 2)
         return Box(low=low, high=high, shape=(n,))
@@ -158,6 +160,20 @@ class NavEnv:
         reach = (half - 1) * res
         return robot.static_clearance(window, jnp.stack([r, c]), xy, res, reach)
 
+    def _observe(self, params: EnvParams, level_id: jax.Array, scan: jax.Array, pose: jax.Array) -> jax.Array:
+        cfg = self.config
+        levels = params.pool.levels
+        goal = levels.goal[level_id]
+        features = None
+        if observations.uses_plan(cfg.agent):  # static: agent 2 pays nothing for the plan
+            path, length = levels.plan[level_id], levels.plan_length[level_id]
+            i = planner.closest_point(path, length, pose[:2])
+            features = observations.PlanFeatures(
+                subgoal=planner.subgoal(path, length, i, params.subgoal_lookahead, goal),
+                waypoints=planner.waypoints(path, length, i, cfg.plan.num_waypoints, cfg.plan.waypoint_spacing),
+                plan_length=planner.remaining_length(path, length, i))
+        return observations.observe(cfg.agent, scan, pose, goal, features)
+
     def _reset_from_pool(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         cfg = self.config
         k_level, k_crowd = jax.random.split(key)
@@ -173,7 +189,7 @@ class NavEnv:
         state = EnvState(pose=start, velocity=jnp.zeros(2), crowd=crowd, level_id=level_id, step=jnp.int32(0),
                          goal_distance=jnp.hypot(goal[0] - start[0], goal[1] - start[1]),
                          episode_return=jnp.float32(0.0), path_length=jnp.float32(0.0))
-        return observations.observe(cfg.agent, scan, start, goal), state
+        return self._observe(params, level_id, scan, start), state
 
     def step_env(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
         """One step without auto-reset (same return values as `step`, `info` without final_observation)."""
@@ -197,7 +213,7 @@ class NavEnv:
 
         scan, laser_iters = lidar.cast(laser_lookup, (cfg.map.size, cfg.map.size), res, pose, cfg.laser.num_beams,
                                        cfg.laser.max_range, cfg.laser.max_march_iters, circles)
-        obs = observations.observe(cfg.agent, scan, pose, goal)
+        obs = self._observe(params, lid, scan, pose)
         terms = rewards.reward_terms(params.reward, state.goal_distance, goal_distance, success, collision,
                                      jnp.minimum(static_clear, crowd_clear))
         reward = sum(terms.values())

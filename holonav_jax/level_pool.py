@@ -2,7 +2,7 @@
 
 A `Level` is everything fixed for one episode that is expensive to compute: both grid layers, the
 distance transform, the laser's acceleration table, the geodesic distance to the goal, start and goal,
-the static part of the scan at the start pose, and free points for the crowd. Levels are generated in
+the static part of the scan at the start pose, free points for the crowd, and the global plan. Levels are generated in
 bulk into a `LevelPool` (DESIGN.md, performance principle 1); a reset only picks one, so resets never
 generate a map, a distance transform or a wavefront.
 """
@@ -31,6 +31,8 @@ class Level(NamedTuple):
     goal: jax.Array  # f32[2]: goal position (x, y)
     start_scan: jax.Array  # f32[num_beams]: scan of the static obstacles from `start`
     spawn_points: jax.Array  # f32[P, 2]: free points >= crowd.robot_clearance from start (crowd spawns, targets)
+    plan: jax.Array  # f32[max_points, 2]: global plan on the inflated known map, start to goal, padded
+    plan_length: jax.Array  # int32: valid points of `plan`
     stage: jax.Array  # int32: curriculum stage 1..7 the level was made for
     valid: jax.Array  # bool: start and goal joined within the generation attempts
 
@@ -84,10 +86,11 @@ def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow) -> Level:
     table = lidar.ray_tables(grids.occupied, cfg.run_cap)
     start_scan, _ = lidar.cast(lidar.table_lookup(table), grids.occupied.shape, res, start,
                                cfg.laser.num_beams, cfg.laser.max_range, cfg.laser.max_march_iters)
+    plan, plan_length = planner.plan(grids.known, res, start[:2], goal, radius, cfg.plan.max_points)
     return Level(known=grids.known, occupied=grids.occupied, distance=distance, ray_table=table,
                  goal_geodesic=geodesic, start=start, goal=goal, start_scan=start_scan,
-                 spawn_points=_cell_centre(spawn_r, spawn_c, res), stage=jnp.int32(0),
-                 valid=jnp.any(start_ok))
+                 spawn_points=_cell_centre(spawn_r, spawn_c, res), plan=plan, plan_length=plan_length,
+                 stage=jnp.int32(0), valid=jnp.any(start_ok) & (plan_length > 0))
 
 
 def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array) -> Level:

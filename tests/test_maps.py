@@ -49,6 +49,11 @@ def test_every_level_is_valid_and_connected(pools):
             geo = oracles.dijkstra(traversable, goal_rc, res)
             assert np.isfinite(geo[start_rc]), f"stage {stage} level {i}: start cannot reach the goal"
             np.testing.assert_allclose(levels.goal_geodesic[i][start_rc], geo[start_rc], rtol=1e-5)
+            # The global plan (on the inflated known map) runs from the start cell to the goal.
+            n = levels.plan_length[i]
+            assert 0 < n < cfg.plan.max_points
+            np.testing.assert_allclose(levels.plan[i, 0], (np.array(start_rc[::-1]) + 0.5) * res, atol=1e-5)
+            np.testing.assert_allclose(levels.plan[i, n - 1], levels.goal[i], atol=1e-5)
             straight = math.dist(levels.start[i, :2], levels.goal[i])
             row = cfg.stages
             assert row.goal_distance_min[stage - 1] - 0.1 <= straight <= row.goal_distance_max[stage - 1] + 0.1

@@ -1,0 +1,83 @@
+"""The six agents' observation layouts (paper Table I) and the plan features they carry."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import holonav_jax
+from holonav_jax import observations
+
+# Paper Table I, inclusive index ranges for 360 beams and 50 waypoints.
+TABLE = {
+    1: {"scan": (0, 359), "goal": (360, 361), "subgoal": (362, 363), "waypoints": (364, 463)},
+    2: {"scan": (0, 359), "goal": (360, 361)},
+    3: {"scan": (0, 359), "goal": (360, 361), "subgoal": (362, 363), "plan_length": (364, 364)},
+    4: {"scan": (0, 359), "goal": (360, 361), "subgoal": (362, 363)},
+    5: {"scan": (0, 359), "goal": (360, 361), "plan_length": (362, 362)},
+    6: {"scan": (0, 359), "goal": (360, 361), "waypoints": (362, 461)},
+}
+SIZES = {1: 464, 2: 362, 3: 365, 4: 364, 5: 363, 6: 462}
+
+
+@pytest.mark.parametrize("agent", range(1, 7))
+def test_layout_matches_table_one(agent):
+    got = {name: (s.start, s.stop - 1) for name, s in observations.layout(agent, 360, 50).items()}
+    assert got == TABLE[agent]
+    assert observations.size(agent, 360, 50) == SIZES[agent]
+
+
+@pytest.fixture(scope="module")
+def env1():
+    return holonav_jax.make(agent=1, stage=4, pool_size=4)
+
+
+def test_agent_one_sees_subgoal_and_waypoints_of_the_level_plan(env1):
+    env, params = env1
+    assert env.observation_space(params).shape == (464,)
+    obs, state = env.reset(jax.random.PRNGKey(3), params)
+    _, state = env.reset(jax.random.PRNGKey(3), params)
+    obs, state, *_ = jax.jit(env.step)(jax.random.PRNGKey(4), state, jnp.array([0.6, 0.3]), params)
+    lid = int(state.level_id)
+    path = np.asarray(params.pool.levels.plan[lid])
+    n = int(params.pool.levels.plan_length[lid])
+    x, y, th = np.asarray(state.pose, np.float64)
+    # Independent numpy computation of the features.
+    i = int(np.argmin(np.hypot(path[:n, 0] - x, path[:n, 1] - y)))
+    idx = np.minimum(i + 5 * np.arange(50), i + 5 * ((n - 1 - i) // 5))
+    seg = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path[:n], axis=0).T))])
+    ahead = np.nonzero(seg[i:] - seg[i] >= 2.0)[0]
+    sub = path[i + ahead[0]] if ahead.size else np.asarray(params.pool.levels.goal[lid])
+
+    def polar(p):
+        return math.hypot(p[0] - x, p[1] - y), (math.atan2(p[1] - y, p[0] - x) - th + math.pi) % (2 * math.pi) - math.pi
+
+    np.testing.assert_allclose(obs[362:364], polar(sub), atol=1e-4)
+    np.testing.assert_allclose(obs[364:464].reshape(50, 2), [polar(path[j]) for j in idx], atol=1e-4)
+
+
+def test_plan_length_feature_for_agents_three_and_five():
+    for agent, index in ((3, 364), (5, 362)):
+        env, params = holonav_jax.make(agent=agent, stage=1, pool_size=2)
+        obs, state = env.reset(jax.random.PRNGKey(0), params)
+        lid = int(state.level_id)
+        path = np.asarray(params.pool.levels.plan[lid])
+        n = int(params.pool.levels.plan_length[lid])
+        total = np.sum(np.hypot(*np.diff(path[:n], axis=0).T))
+        # At the start the closest plan point is the first one: the whole plan remains.
+        assert float(obs[index]) == pytest.approx(total, rel=1e-4)
+
+
+@pytest.mark.parametrize("overrides, setting", [
+    ({"agent": 0}, "agent"),
+    ({"plan.num_waypoints": 200}, "plan.num_waypoints"),
+    ({"plan.waypoint_spacing": 0}, "plan.waypoint_spacing"),
+    ({"plan.subgoal_lookahead": -1.0}, "plan.subgoal_lookahead"),
+])
+def test_bad_plan_settings_fail_at_make(overrides, setting):
+    with pytest.raises(ValueError, match=setting):
+        holonav_jax.make(**overrides)

@@ -85,11 +85,13 @@ class PlanConfig:
     num_waypoints: int = 50  # paper
     waypoint_spacing: int = 5  # every 5th plan point, paper
     subgoal_lookahead: float = 2.0  # m along the plan, DESIGN (arena-rosnav uses 2.3)
+    search_window: int = 64  # plan points searched for the closest one each step, static
+    search_behind: int = 16  # of which this many lie before the previous closest point
 
 
 @dataclasses.dataclass(frozen=True)
 class RewardConfig:
-    """Paper Eq. 1-8. Terms not in issue "arena" (plan following, smoothness) come with the holistic stack."""
+    """Paper Eq. 1-8 (DESIGN.md); every term is logged separately."""
 
     goal: float = 45.0  # paper r_s
     collision: float = -50.0  # paper r_c
@@ -98,6 +100,14 @@ class RewardConfig:
     safe_distance: float = 0.345  # m from the robot centre, paper D_s
     safe_distance_penalty: float = -1.25  # paper r_d
     time_cost: float = 0.0  # per step; paper names r_tc but never defines it: an assumption, default 0
+    follow_plan: float = 0.1  # paper: + follow_plan * v while within follow_plan_distance of the plan
+    follow_plan_distance: float = 0.5  # m, paper
+    approach_plan: float = 0.2  # paper: + approach_plan * (decrease of the distance to the plan)
+    abrupt_turn: float = 1e-3  # paper: - abrupt_turn * |omega_t - omega_{t-1}|^4 (1/1000)
+    # arena-rosnav applies the plan and smoothness terms only while the nearest obstacle is farther than
+    # safe_distance + gate_margin; off by default (the paper does not say).
+    gate_near_obstacles: bool = False
+    gate_margin: float = 0.35  # m, arena-rosnav
 
 
 @dataclasses.dataclass(frozen=True)
@@ -209,6 +219,10 @@ def _validate(cfg: EnvConfig) -> None:
     if (pl.num_waypoints - 1) * pl.waypoint_spacing >= pl.max_points:
         _fail("plan.num_waypoints", f"{pl.num_waypoints} waypoints every {pl.waypoint_spacing} points do not fit "
               f"plan.max_points ({pl.max_points})")
+    if not 1 <= pl.search_window <= pl.max_points:
+        _fail("plan.search_window", f"must be in 1..plan.max_points ({pl.max_points}), got {pl.search_window}")
+    if not 0 <= pl.search_behind < pl.search_window:
+        _fail("plan.search_behind", f"must be in 0..plan.search_window - 1, got {pl.search_behind}")
     if pl.subgoal_lookahead < 0:
         _fail("plan.subgoal_lookahead", f"must be >= 0, got {pl.subgoal_lookahead}")
     if not 1 <= cfg.stage <= NUM_STAGES:

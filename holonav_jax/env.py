@@ -48,6 +48,8 @@ class EnvState(NamedTuple):
     level_id: jax.Array  # int32 index into the level pool
     step: jax.Array  # int32 steps taken in this episode
     goal_distance: jax.Array  # f32 metres to the goal (previous distance for the approach reward)
+    plan_index: jax.Array  # int32 plan point closest to the robot (tracked within a window, see _track_plan)
+    plan_distance: jax.Array  # f32 metres to that point (previous distance for the plan-approach reward)
     episode_return: jax.Array  # f32 sum of rewards so far
     path_length: jax.Array  # f32 metres driven so far
 
@@ -160,14 +162,28 @@ class NavEnv:
         reach = (half - 1) * res
         return robot.static_clearance(window, jnp.stack([r, c]), xy, res, reach)
 
-    def _observe(self, params: EnvParams, level_id: jax.Array, scan: jax.Array, pose: jax.Array) -> jax.Array:
+    def _track_plan(self, params: EnvParams, level_id: jax.Array, pose: jax.Array, index: jax.Array):
+        """(index, metres) of the plan point closest to `pose` among `plan.search_window` points starting
+        `plan.search_behind` before the previous `index`. Searching all `max_points` points of every
+        environment every step cost ~30 % of the step (measured); the robot moves < 0.15 m per step."""
+        cfg = self.config.plan
+        first = jnp.clip(index - cfg.search_behind, 0, cfg.max_points - cfg.search_window)
+        window = jax.lax.dynamic_slice(params.pool.levels.plan, (level_id, first, 0), (1, cfg.search_window, 2))[0]
+        length = params.pool.levels.plan_length[level_id]
+        d2 = jnp.sum((window - pose[:2]) ** 2, axis=-1)
+        d2 = jnp.where(first + jnp.arange(cfg.search_window) < jnp.maximum(length, 1), d2, jnp.inf)
+        j = jnp.argmin(d2)
+        return (first + j).astype(jnp.int32), jnp.sqrt(d2[j])
+
+    def _observe(self, params: EnvParams, level_id: jax.Array, scan: jax.Array, pose: jax.Array,
+                 plan_index: jax.Array) -> jax.Array:
         cfg = self.config
         levels = params.pool.levels
         goal = levels.goal[level_id]
         features = None
-        if observations.uses_plan(cfg.agent):  # static: agent 2 pays nothing for the plan
+        if observations.uses_plan(cfg.agent):  # static: agent 2 pays nothing for the plan features
             path, length = levels.plan[level_id], levels.plan_length[level_id]
-            i = planner.closest_point(path, length, pose[:2])
+            i = plan_index
             features = observations.PlanFeatures(
                 subgoal=planner.subgoal(path, length, i, params.subgoal_lookahead, goal),
                 waypoints=planner.waypoints(path, length, i, cfg.plan.num_waypoints, cfg.plan.waypoint_spacing),
@@ -188,8 +204,9 @@ class NavEnv:
         scan = jnp.clip(scan, 0.0, cfg.laser.max_range)
         state = EnvState(pose=start, velocity=jnp.zeros(2), crowd=crowd, level_id=level_id, step=jnp.int32(0),
                          goal_distance=jnp.hypot(goal[0] - start[0], goal[1] - start[1]),
+                         plan_index=jnp.int32(0), plan_distance=self._track_plan(params, level_id, start, 0)[1],
                          episode_return=jnp.float32(0.0), path_length=jnp.float32(0.0))
-        return self._observe(params, level_id, scan, start), state
+        return self._observe(params, level_id, scan, start, state.plan_index), state
 
     def step_env(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
         """One step without auto-reset (same return values as `step`, `info` without final_observation)."""
@@ -213,15 +230,18 @@ class NavEnv:
 
         scan, laser_iters = lidar.cast(laser_lookup, (cfg.map.size, cfg.map.size), res, pose, cfg.laser.num_beams,
                                        cfg.laser.max_range, cfg.laser.max_march_iters, circles)
-        obs = self._observe(params, lid, scan, pose)
+        plan_index, plan_distance = self._track_plan(params, lid, pose, state.plan_index)
+        obs = self._observe(params, lid, scan, pose, plan_index)
         terms = rewards.reward_terms(params.reward, state.goal_distance, goal_distance, success, collision,
-                                     jnp.minimum(static_clear, crowd_clear))
+                                     jnp.minimum(static_clear, crowd_clear), state.plan_distance, plan_distance,
+                                     command, state.velocity[1])
         reward = sum(terms.values())
         step = state.step + 1
         terminated = success | collision
         truncated = (step >= params.max_steps) & ~terminated
         next_state = EnvState(pose=pose, velocity=command, crowd=crowd, level_id=lid, step=step,
-                              goal_distance=goal_distance, episode_return=state.episode_return + reward,
+                              goal_distance=goal_distance, plan_index=plan_index, plan_distance=plan_distance,
+                              episode_return=state.episode_return + reward,
                               path_length=state.path_length + jnp.hypot(pose[0] - state.pose[0], pose[1] - state.pose[1]))
         info = {
             "success": success,

@@ -11,7 +11,7 @@ import pytest
 
 import holonav_jax
 from holonav_jax import env as env_lib
-from holonav_jax import lidar
+from holonav_jax import lidar, rewards
 from tests import oracles
 from tests.conftest import tree_allclose
 
@@ -98,7 +98,7 @@ def test_reward_terms_sum_to_reward_and_outcomes_are_flags(env7):
     _, state = env.reset(jax.random.PRNGKey(0), params)
     _, _, reward, terminated, truncated, info = jit_step(env)(jax.random.PRNGKey(1), state, jnp.array([0.6, 0.0]), params)
     assert float(reward) == pytest.approx(sum(float(v) for v in info["reward_terms"].values()), abs=1e-5)
-    assert set(info["reward_terms"]) == {"goal", "collision", "approach", "safe_distance", "time"}
+    assert set(info["reward_terms"]) == set(rewards.TERMS)
     for flag in ("success", "collision", "timeout"):
         assert info[flag].dtype == jnp.bool_
     assert info["final_observation"].shape == (362,)

@@ -81,3 +81,29 @@ def test_plan_length_feature_for_agents_three_and_five():
 def test_bad_plan_settings_fail_at_make(overrides, setting):
     with pytest.raises(ValueError, match=setting):
         holonav_jax.make(**overrides)
+
+
+def test_plan_reward_terms_use_the_level_plan(env1):
+    env, params = env1
+    _, state = env.reset(jax.random.PRNGKey(5), params)
+    assert float(state.plan_distance) < 0.5 * 0.1 * math.sqrt(2) + 1e-6  # the plan starts at the start cell
+    _, _, _, _, _, info = jax.jit(env.step)(jax.random.PRNGKey(6), state, jnp.array([0.6, 0.0]), params)
+    if not bool(info["collision"]):
+        assert float(info["reward_terms"]["follow_plan"]) == pytest.approx(0.1 * 0.6, rel=1e-5)
+    assert float(info["reward_terms"]["abrupt_turn"]) == 0.0
+
+
+def test_tracked_plan_index_follows_a_robot_driving_along_the_plan(env1):
+    env, params = env1
+    _, state = env.reset(jax.random.PRNGKey(5), params)
+    lid = state.level_id
+    path = np.asarray(params.pool.levels.plan[lid])
+    n = int(params.pool.levels.plan_length[lid])
+    track = jax.jit(env._track_plan)
+    index = jnp.int32(0)
+    for k in range(0, n, 3):  # 0.3-0.4 m per move, more than a step at full speed
+        pose = jnp.array([path[k, 0] + 0.02, path[k, 1] - 0.01, 0.0])
+        index, dist = track(params, lid, pose, index)
+        want = int(np.argmin(np.hypot(path[:n, 0] - pose[0], path[:n, 1] - pose[1])))
+        assert int(index) == want
+        assert float(dist) == pytest.approx(math.hypot(0.02, 0.01), abs=1e-5)

@@ -56,9 +56,12 @@ def test_crowd_clearance():
 W = rewards.RewardParams.from_config(RewardConfig())
 
 
-def terms(prev=5.0, now=5.0, success=False, collision=False, nearest=2.0):
-    return {k: float(v) for k, v in rewards.reward_terms(W, jnp.float32(prev), jnp.float32(now), jnp.bool_(success),
-                                                          jnp.bool_(collision), jnp.float32(nearest)).items()}
+def terms(prev=5.0, now=5.0, success=False, collision=False, nearest=2.0, prev_plan=0.2, plan=0.2,
+          v=0.0, omega=0.0, prev_omega=0.0, w=W):
+    out = rewards.reward_terms(w, jnp.float32(prev), jnp.float32(now), jnp.bool_(success), jnp.bool_(collision),
+                               jnp.float32(nearest), jnp.float32(prev_plan), jnp.float32(plan),
+                               jnp.array([v, omega], jnp.float32), jnp.float32(prev_omega))
+    return {k: float(x) for k, x in out.items()}
 
 
 def test_goal_and_collision_terms():
@@ -79,8 +82,33 @@ def test_safe_distance_threshold():
 
 def test_time_cost_defaults_to_zero_and_is_configurable():
     assert terms()["time"] == 0.0
-    w = W._replace(time_cost=jnp.float32(0.01))
-    assert float(rewards.reward_terms(w, 1.0, 1.0, False, False, 2.0)["time"]) == pytest.approx(-0.01)
+    assert terms(w=W._replace(time_cost=jnp.float32(0.01)))["time"] == pytest.approx(-0.01)
+
+
+def test_follow_plan_inside_and_outside_half_a_metre():
+    assert terms(plan=0.49, v=0.8)["follow_plan"] == pytest.approx(0.1 * 0.8)
+    assert terms(plan=0.51, v=0.8)["follow_plan"] == 0.0
+
+
+def test_approach_plan_only_when_getting_closer():
+    assert terms(prev_plan=0.9, plan=0.6)["approach_plan"] == pytest.approx(0.2 * 0.3, rel=1e-5)
+    assert terms(prev_plan=0.6, plan=0.9)["approach_plan"] == 0.0
+
+
+def test_abrupt_angular_change_penalty():
+    # |delta omega| = 1.5 rad/s -> -(1.5^4) / 1000
+    assert terms(omega=1.0, prev_omega=-0.5)["abrupt_turn"] == pytest.approx(-(1.5 ** 4) / 1000, rel=1e-5)
+    assert terms(omega=0.7, prev_omega=0.7)["abrupt_turn"] == 0.0
+
+
+def test_arena_gating_switches_plan_and_smoothness_terms_off_near_obstacles():
+    gated = W._replace(gate_near_obstacles=jnp.bool_(True))
+    near = terms(w=gated, nearest=0.6, plan=0.1, v=1.0, prev_plan=0.3, omega=1.0)  # 0.6 < 0.345 + 0.35
+    assert near["follow_plan"] == near["approach_plan"] == near["abrupt_turn"] == 0.0
+    far = terms(w=gated, nearest=0.8, plan=0.1, v=1.0, prev_plan=0.3, omega=1.0)
+    assert far["follow_plan"] > 0 and far["approach_plan"] > 0 and far["abrupt_turn"] < 0
+    ungated = terms(nearest=0.6, plan=0.1, v=1.0, prev_plan=0.3, omega=1.0)
+    assert ungated["follow_plan"] > 0
 
 
 def test_polar_goal():

@@ -87,6 +87,8 @@ class PlanConfig:
     subgoal_lookahead: float = 2.0  # m along the plan, DESIGN (arena-rosnav uses 2.3)
     search_window: int = 64  # plan points searched for the closest one each step, static
     search_behind: int = 16  # of which this many lie before the previous closest point
+    replan_distance: float = 1.0  # m from the plan beyond which it is re-traced from the robot (issue 3)
+    replan_cells_per_step: int = 24  # cells a re-plan traces per step, static; >= subgoal_lookahead / resolution
 
 
 @dataclasses.dataclass(frozen=True)
@@ -225,6 +227,11 @@ def _validate(cfg: EnvConfig) -> None:
         _fail("plan.search_behind", f"must be in 0..plan.search_window - 1, got {pl.search_behind}")
     if pl.subgoal_lookahead < 0:
         _fail("plan.subgoal_lookahead", f"must be >= 0, got {pl.subgoal_lookahead}")
+    if not pl.replan_distance > 0:
+        _fail("plan.replan_distance", f"must be > 0 m, got {pl.replan_distance}")
+    if not 1 <= pl.replan_cells_per_step <= pl.max_points:
+        _fail("plan.replan_cells_per_step", f"must be in 1..plan.max_points ({pl.max_points}), "
+              f"got {pl.replan_cells_per_step}")
     if not 1 <= cfg.stage <= NUM_STAGES:
         _fail("stage", f"must be in 1..{NUM_STAGES}, got {cfg.stage}")
     if cfg.episode_steps < 1:

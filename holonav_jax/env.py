@@ -38,6 +38,8 @@ class EnvParams(NamedTuple):
     robot: RobotLimits  # velocity limits, goal radius, dt
     max_steps: jax.Array  # int32: steps until an episode is truncated
     subgoal_lookahead: jax.Array  # f32 metres along the plan
+    replan_distance: jax.Array  # f32 metres from the plan beyond which it is re-traced from the robot
+    pool_reserve: jax.Array  # int32 pool slots next in line for `refresh_pool` that resets skip (see reset)
     pool: LevelPool  # the levels resets draw from
 
 
@@ -48,6 +50,7 @@ class EnvState(NamedTuple):
     level_id: jax.Array  # int32 index into the level pool
     step: jax.Array  # int32 steps taken in this episode
     goal_distance: jax.Array  # f32 metres to the goal (previous distance for the approach reward)
+    plan: planner.PlanBuffer  # the global plan being followed (the level's, or re-traced after straying)
     plan_index: jax.Array  # int32 plan point closest to the robot (tracked within a window, see _track_plan)
     plan_distance: jax.Array  # f32 metres to that point (previous distance for the plan-approach reward)
     episode_return: jax.Array  # f32 sum of rewards so far
@@ -68,7 +71,7 @@ def stage_table(cfg: EnvConfig) -> maps.StageRow:
                             for f in maps.StageRow._fields})
 
 
-def _select(pred: jax.Array, on_true, on_false):
+def select_tree(pred: jax.Array, on_true, on_false):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
 
 
@@ -83,19 +86,20 @@ class NavEnv:
         """Parameters from the config, with a freshly built pool for `config.stage`."""
         cfg = self.config
         key = jax.random.PRNGKey(cfg.pool_seed) if key is None else key
-        stages = stage_table(cfg)
-        stage = jnp.int32(cfg.stage)
-        pool = _build_pool_jit(cfg)(key, stages, stage)
-        invalid = int(jnp.sum(~pool.levels.valid))
-        if invalid:
-            raise RuntimeError(f"{invalid} levels of stage {cfg.stage} have no start reaching the goal after "
-                               f"{cfg.map.max_generation_attempts} attempts: the stage table asks for too many "
-                               "obstacles or goal distances the map cannot hold")
+        pool = _build_pool_jit(cfg)(key, stage_table(cfg), jnp.int32(cfg.stage))
+        check_pool(pool, cfg.stage, cfg)
+        return self.params_with_pool(pool)
+
+    def params_with_pool(self, pool: LevelPool) -> EnvParams:
+        """Parameters from the config around an existing `pool` (jittable)."""
+        cfg = self.config
         r = cfg.robot
         limits = RobotLimits(*(jnp.float32(v) for v in (r.v_min, r.v_max, r.omega_max, r.goal_radius, r.dt)))
-        return EnvParams(stages=stages, stage=stage, reward=RewardParams.from_config(cfg.reward), robot=limits,
-                         max_steps=jnp.int32(cfg.episode_steps),
-                         subgoal_lookahead=jnp.float32(cfg.plan.subgoal_lookahead), pool=pool)
+        return EnvParams(stages=stage_table(cfg), stage=pool.levels.stage[0], reward=RewardParams.from_config(cfg.reward),
+                         robot=limits, max_steps=jnp.int32(cfg.episode_steps),
+                         subgoal_lookahead=jnp.float32(cfg.plan.subgoal_lookahead),
+                         replan_distance=jnp.float32(cfg.plan.replan_distance), pool_reserve=jnp.int32(0),
+                         pool=pool)
 
     def observation_space(self, params: EnvParams) -> Box:
         cfg = self.config
@@ -119,7 +123,11 @@ class NavEnv:
 
     # ------------------------------------------------------------------------------------ API
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
-        """Start an episode on a random level of the pool: (observation, state)."""
+        """Start an episode on a random level of the pool: (observation, state).
+
+        The level is drawn uniformly among the slots except the `params.pool_reserve` slots that
+        `refresh_pool` replaces next, so a trainer that refreshes a few levels per update never swaps
+        the level of a running episode (it sets the reserve, see `train_config.pool_reserve`)."""
         return self._reset_from_pool(key, params)
 
     def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
@@ -129,7 +137,7 @@ class NavEnv:
         done = terminated | truncated
         obs_reset, state_reset = self._reset_from_pool(k_reset, params)
         info["final_observation"] = obs
-        return (jnp.where(done, obs_reset, obs), _select(done, state_reset, next_state), reward,
+        return (jnp.where(done, obs_reset, obs), select_tree(done, state_reset, next_state), reward,
                 terminated, truncated, info)
 
     # ------------------------------------------------------------------------------------ internals
@@ -150,7 +158,12 @@ class NavEnv:
             inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
             return jnp.where(inside, distance[cell_base + jnp.clip(r, 0, h - 1) * w + jnp.clip(c, 0, w - 1)], 0.0)
 
-        return laser_lookup, distance_at
+        plan_field = levels.plan_field.reshape(-1)
+
+        def plan_field_at(r, c):  # in-range cells only (planner.descend clips)
+            return plan_field[cell_base + r * w + c]
+
+        return laser_lookup, distance_at, plan_field_at
 
     def _static_clearance(self, params: EnvParams, level_id: jax.Array, xy: jax.Array) -> jax.Array:
         cfg = self.config
@@ -162,39 +175,61 @@ class NavEnv:
         reach = (half - 1) * res
         return robot.static_clearance(window, jnp.stack([r, c]), xy, res, reach)
 
-    def _track_plan(self, params: EnvParams, level_id: jax.Array, pose: jax.Array, index: jax.Array):
+    def _track_plan(self, plan: planner.PlanBuffer, pose: jax.Array, index: jax.Array):
         """(index, metres) of the plan point closest to `pose` among `plan.search_window` points starting
         `plan.search_behind` before the previous `index`. Searching all `max_points` points of every
         environment every step cost ~30 % of the step (measured); the robot moves < 0.15 m per step."""
         cfg = self.config.plan
         first = jnp.clip(index - cfg.search_behind, 0, cfg.max_points - cfg.search_window)
-        window = jax.lax.dynamic_slice(params.pool.levels.plan, (level_id, first, 0), (1, cfg.search_window, 2))[0]
-        length = params.pool.levels.plan_length[level_id]
+        window = jax.lax.dynamic_slice(plan.points, (first, 0), (cfg.search_window, 2))
         d2 = jnp.sum((window - pose[:2]) ** 2, axis=-1)
-        d2 = jnp.where(first + jnp.arange(cfg.search_window) < jnp.maximum(length, 1), d2, jnp.inf)
+        d2 = jnp.where(first + jnp.arange(cfg.search_window) < jnp.maximum(plan.length, 1), d2, jnp.inf)
         j = jnp.argmin(d2)
         return (first + j).astype(jnp.int32), jnp.sqrt(d2[j])
 
-    def _observe(self, params: EnvParams, level_id: jax.Array, scan: jax.Array, pose: jax.Array,
-                 plan_index: jax.Array) -> jax.Array:
+    def _follow_plan(self, plan: planner.PlanBuffer, plan_field_at, pose: jax.Array, index: jax.Array,
+                     replan_distance: jax.Array):
+        """(plan, index, metres, replanned) after the robot moved to `pose`.
+
+        Beyond `replan_distance` from the plan, a new plan is traced from the robot's cell down the
+        level's cost-to-go field, `plan.replan_cells_per_step` cells per step (so no step pays a full
+        trace): the points near the robot, hence the subgoal, are right on the first step; waypoints
+        farther ahead fill in over the next steps (padded with the last traced point meanwhile)."""
         cfg = self.config
-        levels = params.pool.levels
-        goal = levels.goal[level_id]
+        res, size = cfg.map.resolution, cfg.map.size
+        index, distance = self._track_plan(plan, pose, index)
+        replanned = distance > replan_distance
+        plan = select_tree(replanned, planner.start_replan(plan, jnp.clip(pose[:2], 0.0, size * res - 1e-3), res), plan)
+        plan = planner.extend_plan(plan, plan_field_at, (size, size), res, cfg.plan.replan_cells_per_step)
+        index = jnp.where(replanned, 0, index)
+        distance = jnp.where(replanned, jnp.hypot(*(plan.points[0] - pose[:2])), distance)
+        return plan, index, distance, replanned
+
+    def _observe(self, params: EnvParams, level_id: jax.Array, scan: jax.Array, pose: jax.Array,
+                 plan: planner.PlanBuffer, plan_index: jax.Array, plan_field_at) -> jax.Array:
+        cfg = self.config
+        goal = params.pool.levels.goal[level_id]
         features = None
         if observations.uses_plan(cfg.agent):  # static: agent 2 pays nothing for the plan features
-            path, length = levels.plan[level_id], levels.plan_length[level_id]
-            i = plan_index
+            path, length, i = plan.points, plan.length, plan_index
+            remaining = planner.remaining_length(path, length, i)
+            # While a re-plan is still being traced, the rest is the geodesic from its last traced point.
+            last = planner.cell_of(path[jnp.maximum(length, 1) - 1], cfg.map.resolution)
+            last = jnp.clip(last, 0, cfg.map.size - 1)
+            remaining += jnp.where(plan.tracing, plan_field_at(last[0], last[1]), 0.0)
             features = observations.PlanFeatures(
                 subgoal=planner.subgoal(path, length, i, params.subgoal_lookahead, goal),
                 waypoints=planner.waypoints(path, length, i, cfg.plan.num_waypoints, cfg.plan.waypoint_spacing),
-                plan_length=planner.remaining_length(path, length, i))
+                plan_length=remaining)
         return observations.observe(cfg.agent, scan, pose, goal, features)
 
     def _reset_from_pool(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         cfg = self.config
         k_level, k_crowd = jax.random.split(key)
         levels = params.pool.levels
-        level_id = hashrng.randint(hashrng.seed(k_level), 0, cfg.pool_size)
+        pool = params.pool
+        level_id = (pool.cursor + params.pool_reserve
+                    + hashrng.randint(hashrng.seed(k_level), 0, cfg.pool_size - params.pool_reserve)) % cfg.pool_size
         start, goal = levels.start[level_id], levels.goal[level_id]
         row = level_pool.stage_row(params.stages, levels.stage[level_id])
         crowd = crowd_lib.spawn(k_crowd, cfg.crowd, levels.spawn_points[level_id], row.dynamic,
@@ -202,11 +237,13 @@ class NavEnv:
         dx, dy = lidar.beam_directions(start[2], cfg.laser.num_beams)
         scan = jnp.minimum(levels.start_scan[level_id], lidar.circle_ranges(start[0], start[1], dx, dy, crowd.circles()))
         scan = jnp.clip(scan, 0.0, cfg.laser.max_range)
+        plan = planner.full_plan(levels.plan[level_id], levels.plan_length[level_id])
         state = EnvState(pose=start, velocity=jnp.zeros(2), crowd=crowd, level_id=level_id, step=jnp.int32(0),
-                         goal_distance=jnp.hypot(goal[0] - start[0], goal[1] - start[1]),
-                         plan_index=jnp.int32(0), plan_distance=self._track_plan(params, level_id, start, 0)[1],
+                         goal_distance=jnp.hypot(goal[0] - start[0], goal[1] - start[1]), plan=plan,
+                         plan_index=jnp.int32(0), plan_distance=self._track_plan(plan, start, 0)[1],
                          episode_return=jnp.float32(0.0), path_length=jnp.float32(0.0))
-        return self._observe(params, level_id, scan, start, state.plan_index), state
+        _, _, plan_field_at = self._lookups(params, level_id)
+        return self._observe(params, level_id, scan, start, plan, state.plan_index, plan_field_at), state
 
     def step_env(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
         """One step without auto-reset (same return values as `step`, `info` without final_observation)."""
@@ -214,7 +251,7 @@ class NavEnv:
         res = cfg.map.resolution
         levels = params.pool.levels
         lid = state.level_id
-        laser_lookup, distance_at = self._lookups(params, lid)
+        laser_lookup, distance_at, plan_field_at = self._lookups(params, lid)
 
         command = robot.clip_action(jnp.asarray(action, jnp.float32), params.robot)
         pose = robot.integrate(state.pose, command, params.robot.dt)
@@ -230,17 +267,21 @@ class NavEnv:
 
         scan, laser_iters = lidar.cast(laser_lookup, (cfg.map.size, cfg.map.size), res, pose, cfg.laser.num_beams,
                                        cfg.laser.max_range, cfg.laser.max_march_iters, circles)
-        plan_index, plan_distance = self._track_plan(params, lid, pose, state.plan_index)
-        obs = self._observe(params, lid, scan, pose, plan_index)
+        plan, plan_index, plan_distance, replanned = self._follow_plan(
+            state.plan, plan_field_at, pose, state.plan_index, params.replan_distance)
+        obs = self._observe(params, lid, scan, pose, plan, plan_index, plan_field_at)
+        # A re-plan moves the plan to the robot: no plan-approach reward for that jump.
+        prev_plan_distance = jnp.where(replanned, plan_distance, state.plan_distance)
         terms = rewards.reward_terms(params.reward, state.goal_distance, goal_distance, success, collision,
-                                     jnp.minimum(static_clear, crowd_clear), state.plan_distance, plan_distance,
+                                     jnp.minimum(static_clear, crowd_clear), prev_plan_distance, plan_distance,
                                      command, state.velocity[1])
         reward = sum(terms.values())
         step = state.step + 1
         terminated = success | collision
         truncated = (step >= params.max_steps) & ~terminated
         next_state = EnvState(pose=pose, velocity=command, crowd=crowd, level_id=lid, step=step,
-                              goal_distance=goal_distance, plan_index=plan_index, plan_distance=plan_distance,
+                              goal_distance=goal_distance, plan=plan, plan_index=plan_index,
+                              plan_distance=plan_distance,
                               episode_return=state.episode_return + reward,
                               path_length=state.path_length + jnp.hypot(pose[0] - state.pose[0], pose[1] - state.pose[1]))
         info = {
@@ -251,8 +292,18 @@ class NavEnv:
             "episode_return": next_state.episode_return,
             "episode_length": step,
             "laser_iterations": laser_iters,
+            "replanned": replanned,
         }
         return obs, next_state, reward, terminated, truncated, info
+
+
+def check_pool(pool: LevelPool, stage, cfg: EnvConfig) -> None:
+    """Raise RuntimeError if a level of a freshly built pool is invalid (host-side check)."""
+    invalid = int(jnp.sum(~pool.levels.valid))
+    if invalid:
+        raise RuntimeError(f"{invalid} levels of stage {stage} have no start reaching the goal after "
+                           f"{cfg.map.max_generation_attempts} attempts: the stage table asks for too many "
+                           "obstacles or goal distances the map cannot hold")
 
 
 @functools.lru_cache(maxsize=None)

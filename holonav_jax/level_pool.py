@@ -33,6 +33,7 @@ class Level(NamedTuple):
     spawn_points: jax.Array  # f32[P, 2]: free points >= crowd.robot_clearance from start (crowd spawns, targets)
     plan: jax.Array  # f32[max_points, 2]: global plan on the inflated known map, start to goal, padded
     plan_length: jax.Array  # int32: valid points of `plan`
+    plan_field: jax.Array  # f32[H, W]: the planner's cost-to-go on the inflated known map (re-planning)
     stage: jax.Array  # int32: curriculum stage 1..7 the level was made for
     valid: jax.Array  # bool: start and goal joined within the generation attempts
 
@@ -86,11 +87,13 @@ def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow) -> Level:
     table = lidar.ray_tables(grids.occupied, cfg.run_cap)
     start_scan, _ = lidar.cast(lidar.table_lookup(table), grids.occupied.shape, res, start,
                                cfg.laser.num_beams, cfg.laser.max_range, cfg.laser.max_march_iters)
-    plan, plan_length = planner.plan(grids.known, res, start[:2], goal, radius, cfg.plan.max_points)
+    field = planner.plan_field(grids.known, res, goal, radius)
+    cells, plan_length = planner.trace(field, planner.cell_of(start[:2], res), res, cfg.plan.max_points)
+    plan = planner.centre_of(cells, res)
     return Level(known=grids.known, occupied=grids.occupied, distance=distance, ray_table=table,
                  goal_geodesic=geodesic, start=start, goal=goal, start_scan=start_scan,
                  spawn_points=_cell_centre(spawn_r, spawn_c, res), plan=plan, plan_length=plan_length,
-                 stage=jnp.int32(0), valid=jnp.any(start_ok) & (plan_length > 0))
+                 plan_field=field, stage=jnp.int32(0), valid=jnp.any(start_ok) & (plan_length > 0))
 
 
 def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array) -> Level:

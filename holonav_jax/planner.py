@@ -5,11 +5,13 @@ relaxation): the geodesic distance in metres from the goal cell to every cell. A
 sqrt(2) * res and is allowed only when both orthogonal neighbours it cuts past are traversable, so a
 path never squeezes between two diagonal obstacles. `trace` follows such a field down from a start
 cell, and `plan` puts both together on the robot-radius-inflated known map (the global plan).
+`PlanBuffer` / `extend_plan` re-trace a plan a few cells per step after the robot strayed from it.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -73,40 +75,54 @@ _MOVES = _ORTHOGONAL + _DIAGONAL
 _MOVE_CELLS = (1.0,) * 4 + (math.sqrt(2.0),) * 4
 
 
-def trace(field: jax.Array, traversable: jax.Array, start_rc: jax.Array, resolution: float,
-          max_points: int) -> tuple[jax.Array, jax.Array]:
-    """Follow a cost-to-go `field` down from `start_rc` to its goal, one cell per point.
+def field_lookup(field: jax.Array):
+    """`field_at(rows, cols)` for an in-memory field (indices already clipped by the caller)."""
+    return lambda r, c: field[r, c]
 
-    Each step moves to the neighbour minimising `field[n] + move length` (the Dijkstra predecessor
-    relation), under the same move rules as `cost_to_go`, so the traced length equals the geodesic.
+
+def descend(field_at, shape: tuple[int, int], rc: jax.Array, resolution: float) -> jax.Array:
+    """int32[2]: the cell after `rc` on the way down a cost-to-go field (`rc` itself at the goal or
+    when no neighbour is reachable).
+
+    `field_at(rows, cols)` reads the field (f32, metres) at in-range cells of a grid of `shape`: an
+    array lookup (`field_lookup`) or a flat-index gather into a level pool. The next cell minimises
+    `field[n] + move length` (the Dijkstra predecessor relation) under the move rules of `cost_to_go`,
+    read off the field alone: a neighbour must be finite, and a diagonal move needs both orthogonal
+    cells it cuts past finite. From a reachable cell that is exactly "traversable", so the traced length
+    equals the geodesic; from an unreachable cell (a robot that strayed into the inflation margin) it
+    steps onto the cheapest reachable neighbour.
+    """
+    h, w = shape
+    rc = jnp.asarray(rc, jnp.int32)
+    moves = jnp.asarray(_MOVES, jnp.int32)
+    move_len = jnp.asarray(_MOVE_CELLS, jnp.float32) * resolution
+    nb = rc[None, :] + moves  # [8, 2]
+    inside = (nb[:, 0] >= 0) & (nb[:, 0] < h) & (nb[:, 1] >= 0) & (nb[:, 1] < w)
+    value = jnp.where(inside, field_at(jnp.clip(nb[:, 0], 0, h - 1), jnp.clip(nb[:, 1], 0, w - 1)), jnp.inf)
+    finite = jnp.isfinite(value)
+    # Orthogonal moves are _MOVES[0:4] = (+r, -r, +c, -c); diagonal (dr, dc) cuts past (r+dr, c) and (r, c+dc).
+    side_ok = jnp.stack([finite[0] & finite[2], finite[0] & finite[3], finite[1] & finite[2], finite[1] & finite[3]])
+    ok = finite & jnp.concatenate([jnp.ones(4, bool), side_ok])
+    cost = jnp.where(ok, value + move_len, jnp.inf)
+    at_goal = field_at(jnp.clip(rc[0], 0, h - 1), jnp.clip(rc[1], 0, w - 1)) <= 0.0
+    return jnp.where(at_goal | ~jnp.any(ok), rc, nb[jnp.argmin(cost)])
+
+
+def trace(field: jax.Array, start_rc: jax.Array, resolution: float, max_points: int) -> tuple[jax.Array, jax.Array]:
+    """Follow a cost-to-go `field` down from `start_rc` to its goal, one cell per point (see `descend`).
+
     Returns (int32[max_points, 2] (row, col) cells padded with the last one, int32 number of valid
     points; 0 if the start cannot reach the goal). A plan longer than `max_points` is cut there.
     """
-    h, w = field.shape
     start_rc = jnp.asarray(start_rc, jnp.int32)
-    moves = jnp.asarray(_MOVES, jnp.int32)
-    move_len = jnp.asarray(_MOVE_CELLS, jnp.float32) * resolution
 
-    def cost_of(rc):
-        nb = rc[None, :] + moves  # [8, 2]
-        inside = (nb[:, 0] >= 0) & (nb[:, 0] < h) & (nb[:, 1] >= 0) & (nb[:, 1] < w)
-        nbc = jnp.clip(nb, 0, jnp.array([h - 1, w - 1]))
-        ok = inside & traversable[nbc[:, 0], nbc[:, 1]]
-        # diagonal (dr, dc) needs (r + dr, c) and (r, c + dc) traversable
-        side_a = jnp.clip(rc[None, :] + moves * jnp.array([1, 0]), 0, jnp.array([h - 1, w - 1]))
-        side_b = jnp.clip(rc[None, :] + moves * jnp.array([0, 1]), 0, jnp.array([h - 1, w - 1]))
-        diagonal = jnp.arange(8) >= 4
-        ok &= ~diagonal | (traversable[side_a[:, 0], side_a[:, 1]] & traversable[side_b[:, 0], side_b[:, 1]])
-        return nb, jnp.where(ok, field[nbc[:, 0], nbc[:, 1]] + move_len, jnp.inf)
+    field_at = field_lookup(field)
 
     def step(rc, _):
-        at_goal = field[rc[0], rc[1]] <= 0.0
-        nb, cost = cost_of(rc)
-        nxt = jnp.where(at_goal | ~jnp.isfinite(jnp.min(cost)), rc, nb[jnp.argmin(cost)])
-        return nxt, rc
+        return descend(field_at, field.shape, rc, resolution), rc
 
     reachable = jnp.isfinite(field[start_rc[0], start_rc[1]])
-    last, cells = jax.lax.scan(step, start_rc, None, length=max_points)
+    _, cells = jax.lax.scan(step, start_rc, None, length=max_points)
     # Valid points: up to and including the first goal cell.
     at_goal = field[cells[:, 0], cells[:, 1]] <= 0.0
     first_goal = jnp.argmax(at_goal)
@@ -116,6 +132,23 @@ def trace(field: jax.Array, traversable: jax.Array, start_rc: jax.Array, resolut
     return cells[idx], length
 
 
+def cell_of(xy: jax.Array, resolution: float) -> jax.Array:
+    """int32[2] (row, col) of the cell holding point `xy` (metres)."""
+    return jnp.floor(jnp.asarray(xy, jnp.float32)[::-1] / resolution).astype(jnp.int32)
+
+
+def centre_of(rc: jax.Array, resolution: float) -> jax.Array:
+    """f32[..., 2] (x, y) centre of cells `rc` (..., 2) (row, col)."""
+    return (jnp.asarray(rc)[..., ::-1].astype(jnp.float32) + 0.5) * resolution
+
+
+def plan_field(known: jax.Array, resolution: float, goal_xy: jax.Array, robot_radius: float) -> jax.Array:
+    """f32[H, W]: the global planner's cost-to-go (metres to `goal_xy`) on the `known` grid inflated by
+    `robot_radius`; `inf` where the robot's centre cannot be or cannot reach the goal."""
+    traversable = maps.distance_transform(jnp.asarray(known, bool), resolution) > robot_radius
+    return cost_to_go(traversable, cell_of(goal_xy, resolution), resolution)
+
+
 def plan(known: jax.Array, resolution: float, start_xy: jax.Array, goal_xy: jax.Array, robot_radius: float,
          max_points: int) -> tuple[jax.Array, jax.Array]:
     """Global plan on the `known` grid inflated by `robot_radius`: the wavefront from the goal, traced
@@ -123,12 +156,57 @@ def plan(known: jax.Array, resolution: float, start_xy: jax.Array, goal_xy: jax.
     int32 number of valid points, 0 when the start cannot reach the goal). Unknown obstacles are not in
     `known`, exactly as on a real robot.
     """
-    known = jnp.asarray(known, bool)
-    traversable = maps.distance_transform(known, resolution) > robot_radius
-    to_cell = lambda xy: jnp.floor(jnp.asarray(xy, jnp.float32)[::-1] / resolution).astype(jnp.int32)
-    field = cost_to_go(traversable, to_cell(goal_xy), resolution)
-    cells, length = trace(field, traversable, to_cell(start_xy), resolution, max_points)
-    return (cells[:, ::-1].astype(jnp.float32) + 0.5) * resolution, length
+    field = plan_field(known, resolution, goal_xy, robot_radius)
+    cells, length = trace(field, cell_of(start_xy, resolution), resolution, max_points)
+    return centre_of(cells, resolution), length
+
+
+# ------------------------------------------------------------------------- re-planning, a few cells per step
+class PlanBuffer(NamedTuple):
+    """The plan an environment currently follows; re-traced incrementally after the robot strays.
+
+    Points at and past `length` are stale (every reader masks by `length`)."""
+
+    points: jax.Array  # f32[max_points, 2] plan points (cell centres, metres)
+    length: jax.Array  # int32 valid points
+    head: jax.Array  # int32[2] (row, col): next cell to append while `tracing`
+    tracing: jax.Array  # bool: the trace has not reached the goal yet
+
+
+def full_plan(points: jax.Array, length: jax.Array) -> PlanBuffer:
+    """A finished plan (the level's) as a buffer."""
+    return PlanBuffer(points=points, length=jnp.asarray(length, jnp.int32), head=jnp.zeros(2, jnp.int32),
+                      tracing=jnp.asarray(False))
+
+
+def start_replan(buffer: PlanBuffer, xy: jax.Array, resolution: float) -> PlanBuffer:
+    """An empty plan whose trace starts at the cell holding `xy`; `extend_plan` fills it."""
+    return buffer._replace(length=jnp.int32(0), head=cell_of(xy, resolution), tracing=jnp.asarray(True))
+
+
+def extend_plan(buffer: PlanBuffer, field_at, shape: tuple[int, int], resolution: float, cells: int) -> PlanBuffer:
+    """Append up to `cells` cells traced down the cost-to-go field (read through `field_at`, see
+    `descend`) to a buffer that is `tracing` (a no-op otherwise).
+
+    A fixed, small number of cells per step means no step pays a full trace (`cells` is static; the
+    environment uses `plan.replan_cells_per_step`). Tracing stops at the goal, when no neighbour is
+    reachable, or when the buffer is full (the plan is then cut there, like `trace`).
+    """
+    max_points = buffer.points.shape[0]
+
+    def step(carry, _):
+        head, tracing, count = carry
+        write = tracing & (buffer.length + count < max_points)
+        nxt = descend(field_at, shape, head, resolution)
+        at_goal = field_at(head[0], head[1]) <= 0.0
+        done = at_goal | jnp.all(nxt == head) | (buffer.length + count + 1 >= max_points)
+        return (jnp.where(write, nxt, head), tracing & ~done, count + write), (head, write)
+
+    (head, tracing, count), (new_cells, written) = jax.lax.scan(
+        step, (buffer.head, buffer.tracing, jnp.zeros_like(buffer.length)), None, length=cells)
+    slots = jnp.where(written, buffer.length + jnp.arange(cells), max_points)  # out of range: dropped
+    points = buffer.points.at[slots].set(centre_of(new_cells, resolution), mode="drop")
+    return PlanBuffer(points=points, length=buffer.length + count, head=head, tracing=tracing)
 
 
 # ------------------------------------------------------------------------- features of a stored plan

@@ -16,6 +16,12 @@ def env7():
 
 
 @pytest.fixture(scope="session")
+def env1():
+    """Agent 1 (plan, subgoal, waypoints) on stage 4 (indoor, known + unknown static), a small pool."""
+    return holonav_jax.make(agent=1, stage=4, pool_size=4)
+
+
+@pytest.fixture(scope="session")
 def env6():
     """Stage 6 (indoor, all three obstacle kinds), a small pool."""
     return holonav_jax.make(agent=2, stage=6, pool_size=8)

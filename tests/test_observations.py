@@ -31,11 +31,6 @@ def test_layout_matches_table_one(agent):
     assert observations.size(agent, 360, 50) == SIZES[agent]
 
 
-@pytest.fixture(scope="module")
-def env1():
-    return holonav_jax.make(agent=1, stage=4, pool_size=4)
-
-
 def test_agent_one_sees_subgoal_and_waypoints_of_the_level_plan(env1):
     env, params = env1
     assert env.observation_space(params).shape == (464,)
@@ -77,6 +72,8 @@ def test_plan_length_feature_for_agents_three_and_five():
     ({"plan.num_waypoints": 200}, "plan.num_waypoints"),
     ({"plan.waypoint_spacing": 0}, "plan.waypoint_spacing"),
     ({"plan.subgoal_lookahead": -1.0}, "plan.subgoal_lookahead"),
+    ({"plan.replan_distance": 0.0}, "plan.replan_distance"),
+    ({"plan.replan_cells_per_step": 0}, "plan.replan_cells_per_step"),
 ])
 def test_bad_plan_settings_fail_at_make(overrides, setting):
     with pytest.raises(ValueError, match=setting):
@@ -103,7 +100,7 @@ def test_tracked_plan_index_follows_a_robot_driving_along_the_plan(env1):
     index = jnp.int32(0)
     for k in range(0, n, 3):  # 0.3-0.4 m per move, more than a step at full speed
         pose = jnp.array([path[k, 0] + 0.02, path[k, 1] - 0.01, 0.0])
-        index, dist = track(params, lid, pose, index)
+        index, dist = track(state.plan, pose, index)
         want = int(np.argmin(np.hypot(path[:n, 0] - pose[0], path[:n, 1] - pose[1])))
         assert int(index) == want
         assert float(dist) == pytest.approx(math.hypot(0.02, 0.01), abs=1e-5)

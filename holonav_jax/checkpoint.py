@@ -1,0 +1,58 @@
+"""Orbax checkpoints of the whole training state, keyed by the update count.
+
+Saves are synchronous and atomic (orbax writes a temporary folder and renames it), so a crash or a
+Ctrl-C never leaves a half-written checkpoint as the latest one; the last `keep` are kept.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    """No usable checkpoint (missing, or unreadable / not matching the configuration)."""
+
+
+class Store:
+    def __init__(self, directory: Path, keep: int):
+        self.directory = Path(directory).absolute()
+        self._manager: ocp.CheckpointManager | None = None
+        self._keep = keep
+
+    @property
+    def manager(self) -> ocp.CheckpointManager:
+        if self._manager is None:  # created lazily: a failed resume must not create folders
+            options = ocp.CheckpointManagerOptions(max_to_keep=self._keep, create=True,
+                                                   enable_async_checkpointing=False)
+            self._manager = ocp.CheckpointManager(self.directory, options=options)
+        return self._manager
+
+    def save(self, step: int, state: Any) -> None:
+        self.manager.save(step, args=ocp.args.StandardSave(state))
+        self.manager.wait_until_finished()
+
+    def latest_step(self) -> int | None:
+        if not self.directory.is_dir():
+            return None
+        return self.manager.latest_step()
+
+    def restore_latest(self, abstract_state: Any, shardings: Any) -> Any:
+        """The latest checkpoint restored into the structure, dtypes and shardings of `abstract_state`."""
+        step = self.latest_step()
+        if step is None:
+            raise CheckpointError(f"no checkpoint in {self.directory}")
+        target = jax.tree_util.tree_map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s),
+                                        abstract_state, shardings)
+        try:
+            return self.manager.restore(step, args=ocp.args.StandardRestore(target))
+        except Exception as err:  # noqa: BLE001 - orbax raises many kinds; all mean "unusable"
+            raise CheckpointError(f"checkpoint {self.directory / str(step)} cannot be restored "
+                                  f"({type(err).__name__}: {str(err).splitlines()[0][:300]})") from None
+
+    def close(self) -> None:
+        if self._manager is not None:
+            self._manager.close()

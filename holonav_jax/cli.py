@@ -1,0 +1,77 @@
+"""Typed `key=value` command-line overrides of a dataclass config, through OmegaConf structured configs.
+
+OmegaConf checks every key against the dataclass (unknown keys fail), converts and checks each value
+against the field's type (`num_envs=abc` fails) and names the key in its error. Lists are written
+OmegaConf-style: `network.scan_channels=[32,64]`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Sequence
+
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+
+class UsageError(ValueError):
+    """Bad command-line input; the message names the key."""
+
+
+def _to_plain(node: Any) -> Any:
+    """OmegaConf turns tuples into lists; give frozen dataclasses their tuples back."""
+    if dataclasses.is_dataclass(node):
+        return dataclasses.replace(node, **{f.name: _to_plain(getattr(node, f.name)) for f in dataclasses.fields(node)})
+    if isinstance(node, list):
+        return tuple(_to_plain(x) for x in node)
+    return node
+
+
+def parse(schema: type, args: Sequence[str], defaults: dict[str, Any] | None = None) -> Any:
+    """An instance of `schema` with `defaults` (dotted keys) and then `args` (`key=value`) applied."""
+    base = OmegaConf.structured(schema())
+    OmegaConf.set_readonly(base, False)
+    for arg in args:
+        if "=" not in arg:
+            raise UsageError(f"argument {arg!r} is not key=value (see --help)")
+    try:
+        if defaults:
+            base = OmegaConf.merge(base, OmegaConf.from_dotlist([f"{k}={_dotlist_value(v)}" for k, v in defaults.items()]))
+        base = OmegaConf.merge(base, OmegaConf.from_dotlist(list(args)))
+        return _to_plain(OmegaConf.to_object(base))
+    except OmegaConfBaseException as err:
+        key = getattr(err, "full_key", None)
+        msg = str(err.msg).splitlines()[0] if getattr(err, "msg", None) else str(err).splitlines()[0]
+        raise UsageError(f"{key}: {msg}" if key else msg) from None
+
+
+def _dotlist_value(v: Any) -> str:
+    if isinstance(v, (tuple, list)):
+        return "[" + ",".join(str(x) for x in v) + "]"
+    return str(v)
+
+
+def to_yaml(cfg: Any) -> str:
+    return OmegaConf.to_yaml(OmegaConf.structured(cfg))
+
+
+def from_yaml(schema: type, text: str) -> Any:
+    base = OmegaConf.structured(schema())
+    OmegaConf.set_readonly(base, False)
+    return _to_plain(OmegaConf.to_object(OmegaConf.merge(base, OmegaConf.create(text))))
+
+
+def describe(schema: type) -> list[tuple[str, str, Any]]:
+    """(dotted key, type name, default) of every leaf of `schema`."""
+    rows = []
+
+    def walk(obj, prefix):
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if dataclasses.is_dataclass(value):
+                walk(value, f"{prefix}{f.name}.")
+            else:
+                rows.append((prefix + f.name, type(value).__name__, value))
+
+    walk(schema(), "")
+    return rows

@@ -1,0 +1,281 @@
+"""`python -m holonav_jax.train agent=1 seed=0 total_steps=... num_envs=... key=value ...`
+
+Trains one agent of the paper (or `num_seeds` seeds of it side by side) with PPO-LSTM and the
+curriculum, the whole navigation stack inside the loop. The jitted program (`trainer.py`) runs K
+updates per call; this host loop around it writes the run folder:
+
+    runs/<name>/config.yaml          the resolved configuration
+    runs/<name>/metrics.csv          one row per update and seed
+    runs/<name>/stage_history.csv    every curriculum switch
+    runs/<name>/checkpoints/<update> orbax checkpoints (every `checkpoint_every` chunks, on Ctrl-C, at the end)
+
+`resume=runs/<name>` continues from the latest checkpoint (only `total_steps` and `progress` may be
+given with it). `--help` lists every key with its default. Bad input exits with status 2 and names the key.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from holonav_jax import cli
+from holonav_jax.cli import UsageError
+from holonav_jax.rewards import TERMS
+from holonav_jax.train_config import PRESETS, TrainConfig, validate
+
+RESUME_KEYS = ("total_steps", "progress", "resume")
+CONFIG_FILE, METRICS_FILE, STAGES_FILE, CHECKPOINT_DIR = "config.yaml", "metrics.csv", "stage_history.csv", "checkpoints"
+
+METRIC_COLUMNS = (
+    ["seed", "update", "env_steps", "stage", "episodes", "success_rate", "collision_rate", "timeout_rate",
+     "mean_return", "mean_length"]
+    + [f"reward_{t}" for t in TERMS]
+    + ["replans_per_step", "loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "steps_per_s"])
+
+
+def usage() -> str:
+    lines = [__doc__.strip(), "", "Keys (key=value; lists as [a,b]):"]
+    for key, kind, default in cli.describe(TrainConfig):
+        lines.append(f"  {key:<40} {kind:<6} {default!r}")
+    lines.append(f"\nPresets (preset=NAME sets these defaults): {PRESETS}")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------ configuration
+def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, bool]:
+    """(config, run folder, resuming) from the command line; UsageError names the offending key."""
+    pairs = dict(arg.split("=", 1) if "=" in arg else (arg, None) for arg in argv)
+    for arg, value in pairs.items():
+        if value is None:
+            raise UsageError(f"argument {arg!r} is not key=value (see --help)")
+    if pairs.get("resume"):
+        run_dir = Path(pairs["resume"])
+        if not (run_dir / CONFIG_FILE).is_file():
+            raise UsageError(f"resume: {run_dir} is not a run folder (no {CONFIG_FILE})")
+        extra = sorted(set(pairs) - set(RESUME_KEYS))
+        if extra:
+            raise UsageError(f"{extra[0]}: cannot change when resuming (only {', '.join(RESUME_KEYS[:-1])} can)")
+        try:
+            cfg = cli.from_yaml(TrainConfig, (run_dir / CONFIG_FILE).read_text())
+        except Exception as err:  # noqa: BLE001 - any parse failure means the same thing here
+            raise UsageError(f"resume: cannot read {run_dir / CONFIG_FILE}: {err}") from None
+        overrides = {k: v for k, v in pairs.items() if k != "resume"}
+        cfg = cli.parse(TrainConfig, [f"{k}={v}" for k, v in overrides.items()],
+                        defaults=_flatten(cfg))
+        cfg = dataclasses.replace(cfg, resume=str(run_dir))
+    else:
+        preset = pairs.get("preset", TrainConfig.preset)
+        if preset not in PRESETS:
+            raise UsageError(f"preset: must be one of {sorted(PRESETS)}, got {preset!r}")
+        cfg = cli.parse(TrainConfig, list(argv), defaults=PRESETS[preset])
+        run_dir = Path(cfg.runs_dir) / cfg.run_name
+        if run_dir.exists():
+            raise UsageError(f"name: run folder {run_dir} exists; continue it with resume={run_dir} or pick another name=")
+    try:
+        validate(cfg, device_count)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    return cfg, run_dir, bool(pairs.get("resume"))
+
+
+def _flatten(cfg: Any, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            out.update(_flatten(value, f"{prefix}{f.name}."))
+        elif isinstance(value, str):
+            out[prefix + f.name] = f"'{value}'" if value else "''"
+        else:
+            out[prefix + f.name] = value
+    return out
+
+
+# ------------------------------------------------------------------------------------------ run folder files
+class CsvLog:
+    """An append-only CSV file; on resume, rows past the checkpoint are dropped first."""
+
+    def __init__(self, path: Path, columns: Sequence[str], keep_until_update: int | None):
+        self.path, self.columns = path, list(columns)
+        if keep_until_update is not None and path.exists():
+            with path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["update"]) <= keep_until_update]
+            tmp = path.with_suffix(".tmp")
+            with tmp.open("w", newline="") as f:
+                w = csv.DictWriter(f, self.columns)
+                w.writeheader()
+                w.writerows(rows)
+            tmp.replace(path)
+        elif not path.exists():
+            with path.open("w", newline="") as f:
+                csv.writer(f).writerow(self.columns)
+
+    def append(self, rows: list[dict[str, Any]]) -> None:
+        with self.path.open("a", newline="") as f:
+            csv.DictWriter(f, self.columns).writerows(rows)
+
+
+def metric_rows(cfg: TrainConfig, metrics: dict[str, Any], first_update: int, steps_per_s: float) -> list[dict]:
+    """One row per (seed, update) of a chunk's metrics ([S, K] arrays)."""
+    rows = []
+    seeds, updates = metrics["episodes"].shape
+    for s in range(seeds):
+        for k in range(updates):
+            m = {name: float(v[s, k]) for name, v in metrics.items()}
+            episodes = m["episodes"]
+            per_episode = lambda x: x / episodes if episodes else math.nan  # noqa: E731
+            steps = cfg.num_envs * cfg.ppo.rollout_steps
+            update = first_update + k + 1
+            rows.append({
+                "seed": cfg.seed + s, "update": update, "env_steps": update * steps, "stage": int(m["stage"]),
+                "episodes": int(episodes), "success_rate": per_episode(m["successes"]),
+                "collision_rate": per_episode(m["collisions"]), "timeout_rate": per_episode(m["timeouts"]),
+                "mean_return": per_episode(m["return_sum"]), "mean_length": per_episode(m["length_sum"]),
+                **{f"reward_{t}": m[f"reward_{t}"] / steps for t in TERMS},
+                "replans_per_step": m["replans"] / steps,
+                **{name: m[name] for name in ("loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")},
+                "steps_per_s": steps_per_s})
+    return rows
+
+
+def stage_rows(cfg: TrainConfig, metrics: dict[str, Any], first_update: int) -> list[dict]:
+    rows = []
+    seeds, updates = metrics["stage"].shape
+    for s in range(seeds):
+        for k in range(updates):
+            before, after = int(metrics["stage"][s, k]), int(metrics["next_stage"][s, k])
+            if before != after:
+                update = first_update + k + 1
+                rows.append({"seed": cfg.seed + s, "update": update,
+                             "env_steps": update * cfg.num_envs * cfg.ppo.rollout_steps,
+                             "from_stage": before, "to_stage": after})
+    return rows
+
+
+class Progress:
+    """A tqdm bar on a terminal (or `progress=bar`), one log line per chunk otherwise."""
+
+    def __init__(self, cfg: TrainConfig, done_steps: int, total_steps: int):
+        use_bar = cfg.progress == "bar" or (cfg.progress == "auto" and sys.stderr.isatty())
+        self.bar = None
+        if use_bar:
+            from tqdm import tqdm
+            self.bar = tqdm(total=total_steps, initial=done_steps, unit="step", unit_scale=True, dynamic_ncols=True)
+        self.total, self.start = total_steps, time.perf_counter()
+
+    def update(self, steps: int, done: int, rows: list[dict], steps_per_s: float) -> None:
+        stage = rows[-1]["stage"]  # (the last seed's, when there are several)
+        episodes = sum(r["episodes"] for r in rows)
+        success = sum(r["success_rate"] * r["episodes"] for r in rows if r["episodes"]) / max(episodes, 1)
+        if self.bar is not None:
+            self.bar.set_postfix(stage=stage, success=f"{success:.2f}", sps=f"{steps_per_s:,.0f}")
+            self.bar.update(steps)
+        else:
+            eta = (self.total - done) / max(steps_per_s, 1e-9)
+            print(f"[train] {done:>12,}/{self.total:,} steps  stage {stage}  success {success:.2f}  "
+                  f"{steps_per_s:,.0f} steps/s  ETA {eta / 60:.1f} min", flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ------------------------------------------------------------------------------------------ the loop
+def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
+    import jax
+    import numpy as np
+
+    from holonav_jax import checkpoint, trainer
+
+    prog = trainer.make_program(cfg)
+    init = trainer.make_init(prog)
+    seed_keys = jax.vmap(jax.random.PRNGKey)(np.arange(cfg.seed, cfg.seed + cfg.num_seeds))
+    abstract = jax.eval_shape(init, seed_keys)
+    store = checkpoint.Store(run_dir / CHECKPOINT_DIR, cfg.keep_checkpoints)
+    if resuming:
+        try:
+            state = store.restore_latest(abstract, trainer.state_shardings(prog, abstract))
+        except checkpoint.CheckpointError as err:
+            print(f"error: resume: {err}", file=sys.stderr)
+            return 2
+        done_updates = int(np.asarray(state.update).max())
+        print(f"[train] resumed {run_dir} at update {done_updates}", flush=True)
+    else:
+        run_dir.mkdir(parents=True)
+        (run_dir / CONFIG_FILE).write_text(cli.to_yaml(cfg))
+        print(f"[train] {run_dir}: agent {cfg.agent}, {cfg.num_seeds} seed(s) x {cfg.num_envs} environments on "
+              f"{jax.device_count()} {jax.devices()[0].platform} device(s); building level pools...", flush=True)
+        state = init(seed_keys)
+        done_updates = 0
+    metrics_log = CsvLog(run_dir / METRICS_FILE, METRIC_COLUMNS, done_updates if resuming else None)
+    stages_log = CsvLog(run_dir / STAGES_FILE, ["seed", "update", "env_steps", "from_stage", "to_stage"],
+                        done_updates if resuming else None)
+
+    t0 = time.perf_counter()
+    chunk = trainer.make_chunk(prog, state).lower(state).compile()
+    print(f"[train] compiled the training chunk ({cfg.updates_per_chunk} updates) in {time.perf_counter() - t0:.1f} s",
+          flush=True)
+    steps_per_chunk = cfg.updates_per_chunk * cfg.steps_per_update
+    progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update)
+    chunks_since_save, status = 0, 0
+    try:
+        while done_updates < cfg.num_updates:
+            t0 = time.perf_counter()
+            new_state, metrics = chunk(state)
+            metrics = jax.device_get(metrics)
+            elapsed = time.perf_counter() - t0
+            if not np.all(metrics["finite"]):
+                bad = done_updates + 1 + int(np.argmin(np.all(metrics["finite"], axis=0)))
+                print(f"error: non-finite loss or parameters at update {bad}; stopped. The last good checkpoint "
+                      f"in {run_dir / CHECKPOINT_DIR} is intact (lower ppo.learning_rate?)", file=sys.stderr)
+                state = None  # never saved
+                return 1
+            steps_per_s = cfg.num_seeds * steps_per_chunk / elapsed
+            rows = metric_rows(cfg, metrics, done_updates, steps_per_s)
+            metrics_log.append(rows)
+            stages_log.append(stage_rows(cfg, metrics, done_updates))
+            done_updates += cfg.updates_per_chunk
+            state = new_state
+            progress.update(steps_per_chunk, done_updates * cfg.steps_per_update, rows, steps_per_s)
+            chunks_since_save += 1
+            if chunks_since_save >= cfg.checkpoint_every:
+                store.save(done_updates, state)
+                chunks_since_save = 0
+    except KeyboardInterrupt:
+        print(f"\n[train] interrupted: saving update {done_updates}", file=sys.stderr)
+        status = 130
+    finally:
+        progress.close()
+        if state is not None and chunks_since_save:
+            store.save(done_updates, state)
+        store.close()
+    if status == 0:
+        print(f"[train] done: {done_updates} updates, {done_updates * cfg.steps_per_update:,} steps per seed -> {run_dir}")
+    return status
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(usage())
+        return 0
+    import jax
+
+    if os.environ.get("JAX_COORDINATOR_ADDRESS"):  # multi-host: one process per host
+        jax.distributed.initialize()
+    try:
+        cfg, run_dir, resuming = resolve(argv, jax.device_count())
+    except UsageError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return run(cfg, run_dir, resuming)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

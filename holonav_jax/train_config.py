@@ -1,0 +1,165 @@
+"""Trainer settings (network, PPO, curriculum, run) as frozen dataclasses, presets and validation.
+
+The environment's settings live in `config.EnvConfig` (nested here as `env`). `TrainConfig.agent` is the
+one place the agent is chosen; `curriculum.start_stage` the stage training starts in (both are copied
+into `env` by `resolved_env`). Every number that does not change an array shape or a loop length could
+change without recompiling; the ones here are mostly static (sizes, counts) by nature.
+
+Sources: "arena" = arena-rosnav's PPO settings (reference/arena-rosnav.md), "paper" = Kästner et al.,
+"chosen" = ours, with the measurement behind it in the issue notes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from holonav_jax.config import NUM_STAGES, EnvConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    """CNN body over the scan (grouped dense = non-overlapping convolutions), LSTM, two heads."""
+
+    scan_groups: tuple[int, ...] = (8, 3)  # beams (then vectors) per group, layer by layer: 360 -> 45 -> 15
+    scan_channels: tuple[int, ...] = (16, 32)  # features per group output, layer by layer
+    scan_features: int = 64  # dense layer after the flattened groups
+    joint_features: int = 64  # after joining the scan features with the planner features
+    lstm_size: int = 64
+    head_size: int = 64  # hidden layer of the actor and of the critic head
+    initial_log_std: float = -0.5  # of the Gaussian in normalised action units
+    distance_scale: float = 10.0  # m: rho and plan length are divided by this before the network
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    rollout_steps: int = 64  # T: steps per environment per update (also the LSTM's backprop length)
+    gamma: float = 0.99  # arena
+    gae_lambda: float = 0.95  # arena
+    learning_rate: float = 3e-4  # arena
+    anneal_learning_rate: bool = False  # linear decay to 0 over total_steps
+    clip_epsilon: float = 0.22  # arena
+    entropy_coef: float = 0.005  # arena
+    value_coef: float = 0.22  # arena
+    max_grad_norm: float = 0.5  # arena
+    epochs: int = 3  # arena
+    num_minibatches: int = 4  # minibatches of whole environment sequences per epoch (arena's ~20 samples: too few)
+    normalize_advantages: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class CurriculumConfig:
+    start_stage: int = 1
+    advance_success: float = 0.8  # paper / arena: next stage at >= 80 % success
+    min_episodes: int = 200  # episodes finished in the stage before a decision (then the count restarts)
+    step_back: bool = False  # arena's optional fall-back
+    step_back_success: float = 0.6  # arena
+    refresh_levels: int = 2  # pool levels replaced by fresh ones after every update, static
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    agent: int = 1  # paper Table I
+    seed: int = 0
+    num_seeds: int = 1  # independent seeds trained side by side in one program (vmap)
+    total_steps: int = 30_000_000  # environment steps per seed (paper: ~30 M)
+    num_envs: int = 512  # environments per seed, split over all devices
+    updates_per_chunk: int = 8  # K: PPO updates in one jitted lax.scan between host-side logging
+    checkpoint_every: int = 5  # chunks between checkpoints (also saved at the end and on Ctrl-C)
+    keep_checkpoints: int = 3
+    runs_dir: str = "runs"
+    name: str = ""  # run folder name; default agent<agent>_seed<seed>
+    resume: str = ""  # a run folder to continue from its latest checkpoint
+    preset: str = "cpu"  # "cpu" or "gpu": the defaults of `network` and `num_envs` (see PRESETS)
+    progress: str = "auto"  # "auto" (a bar on a terminal), "bar" or "log"
+    network: NetworkConfig = NetworkConfig()
+    ppo: PPOConfig = PPOConfig()
+    curriculum: CurriculumConfig = CurriculumConfig()
+    env: EnvConfig = EnvConfig()
+
+    @property
+    def run_name(self) -> str:
+        return self.name or f"agent{self.agent}_seed{self.seed}"
+
+    @property
+    def steps_per_update(self) -> int:
+        """Environment steps per update and seed."""
+        return self.num_envs * self.ppo.rollout_steps
+
+    @property
+    def num_updates(self) -> int:
+        """Updates per seed, rounded up to whole chunks."""
+        chunks = math.ceil(self.total_steps / (self.steps_per_update * self.updates_per_chunk))
+        return max(chunks, 1) * self.updates_per_chunk
+
+    def resolved_env(self) -> EnvConfig:
+        return dataclasses.replace(self.env, agent=self.agent, stage=self.curriculum.start_stage)
+
+    def pool_reserve(self) -> int:
+        """Pool slots next in line for a refresh that resets never pick: an episode started now ends
+        before its level is replaced (refresh_levels per update, episodes up to episode_steps)."""
+        updates_per_episode = math.ceil(self.env.episode_steps / self.ppo.rollout_steps) + 1
+        return self.curriculum.refresh_levels * updates_per_episode
+
+
+# Presets change defaults only; keys given on the command line override them.
+PRESETS = {
+    "cpu": {},
+    "gpu": {"num_envs": 8192, "network.scan_channels": (32, 64), "network.scan_features": 256,
+            "network.joint_features": 256, "network.lstm_size": 256, "network.head_size": 128},
+}
+
+
+def _fail(setting: str, message: str) -> None:
+    raise ValueError(f"{setting}: {message}")
+
+
+def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
+    """Raise ValueError naming the first setting that cannot work; return `cfg` otherwise."""
+    if cfg.env.agent != EnvConfig.agent or cfg.env.stage != EnvConfig.stage:
+        _fail("env.agent/env.stage", "set agent= and curriculum.start_stage= instead")
+    if not 1 <= cfg.agent <= 6:
+        _fail("agent", f"must be in 1..6 (paper Table I), got {cfg.agent}")
+    if cfg.preset not in PRESETS:
+        _fail("preset", f"must be one of {sorted(PRESETS)}, got {cfg.preset!r}")
+    if cfg.progress not in ("auto", "bar", "log"):
+        _fail("progress", f"must be auto, bar or log, got {cfg.progress!r}")
+    for name in ("num_seeds", "total_steps", "num_envs", "updates_per_chunk", "checkpoint_every", "keep_checkpoints"):
+        if getattr(cfg, name) < 1:
+            _fail(name, f"must be >= 1, got {getattr(cfg, name)}")
+    p, n, c = cfg.ppo, cfg.network, cfg.curriculum
+    if cfg.num_envs % device_count:
+        _fail("num_envs", f"{cfg.num_envs} is not divisible by the {device_count} devices")
+    local = cfg.num_envs // device_count
+    if p.num_minibatches < 1 or local % p.num_minibatches:
+        _fail("ppo.num_minibatches", f"{p.num_minibatches} must divide the environments per device ({local})")
+    if p.rollout_steps < 1 or p.epochs < 1:
+        _fail("ppo.rollout_steps/epochs", "must be >= 1")
+    if not 0 < p.gamma <= 1 or not 0 <= p.gae_lambda <= 1:
+        _fail("ppo.gamma/gae_lambda", f"need 0 < gamma <= 1 and 0 <= gae_lambda <= 1, got {p.gamma}, {p.gae_lambda}")
+    if not p.learning_rate > 0:
+        _fail("ppo.learning_rate", f"must be > 0, got {p.learning_rate}")
+    if not p.clip_epsilon > 0 or not p.max_grad_norm > 0:
+        _fail("ppo.clip_epsilon/max_grad_norm", "must be > 0")
+    if len(n.scan_groups) != len(n.scan_channels) or not n.scan_groups:
+        _fail("network.scan_groups", "needs one entry per entry of network.scan_channels")
+    beams = cfg.env.laser.num_beams
+    if beams % math.prod(n.scan_groups):
+        _fail("network.scan_groups", f"their product ({math.prod(n.scan_groups)}) must divide laser.num_beams ({beams})")
+    for name in ("scan_features", "joint_features", "lstm_size", "head_size"):
+        if getattr(n, name) < 1:
+            _fail(f"network.{name}", f"must be >= 1, got {getattr(n, name)}")
+    if not 1 <= c.start_stage <= NUM_STAGES:
+        _fail("curriculum.start_stage", f"must be in 1..{NUM_STAGES}, got {c.start_stage}")
+    if not 0 < c.advance_success <= 1 or not 0 <= c.step_back_success < c.advance_success:
+        _fail("curriculum.advance_success", "need 0 <= step_back_success < advance_success <= 1")
+    if c.min_episodes < 1:
+        _fail("curriculum.min_episodes", f"must be >= 1, got {c.min_episodes}")
+    if not 0 <= c.refresh_levels < cfg.env.pool_size:
+        _fail("curriculum.refresh_levels", f"must be in 0..env.pool_size - 1, got {c.refresh_levels}")
+    if cfg.pool_reserve() >= cfg.env.pool_size:
+        _fail("curriculum.refresh_levels", f"{c.refresh_levels} levels per update keep {cfg.pool_reserve()} of "
+              f"env.pool_size={cfg.env.pool_size} slots reserved (episodes of {cfg.env.episode_steps} steps span "
+              "that many refreshes): lower it or enlarge the pool")
+    cfg.resolved_env().validate()
+    return cfg

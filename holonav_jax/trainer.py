@@ -1,0 +1,165 @@
+"""The jitted training program: state, one update, a chunk of K updates, sharding and seeds.
+
+    TrainState --update--> TrainState: rollout -> GAE -> PPO epochs -> statistics -> curriculum ->
+    pool refresh (a few levels) -> stage switch (whole pool rebuilt, every episode restarted).
+
+`make_chunk` wraps `update` in `lax.scan` (K updates), `vmap` over seeds and `shard_map`
+over devices (axis "env": environments split, parameters and level pool replicated, gradients and
+statistics averaged) and jits it. `train.py` is the thin host loop around it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from holonav_jax import curriculum, env as env_lib, networks, ppo
+from holonav_jax.curriculum import CurriculumState
+from holonav_jax.env import EnvParams, NavEnv
+from holonav_jax.ppo import RolloutState
+from holonav_jax.train_config import TrainConfig
+
+ENV_AXIS = "env"
+
+
+class TrainState(NamedTuple):
+    """Everything one seed's training needs; a checkpoint saves exactly this."""
+
+    params: Any  # network parameters
+    opt_state: Any  # Adam state
+    rollout: RolloutState  # environments, last observations, LSTM carries (sharded over devices)
+    env_params: EnvParams  # stage, level pool, reward weights, ...
+    curriculum: CurriculumState
+    key: jax.Array
+    update: jax.Array  # int32 updates done
+
+
+class Program(NamedTuple):
+    cfg: TrainConfig
+    env: NavEnv
+    network: networks.ActorCritic
+    optimizer: Any
+    mesh: Mesh
+
+
+def make_program(cfg: TrainConfig) -> Program:
+    env = NavEnv(cfg.resolved_env())
+    network = networks.make_network(cfg.network, env.config)
+    optimizer = ppo.make_optimizer(cfg.ppo, cfg.num_updates)
+    mesh = Mesh(np.asarray(jax.devices()), (ENV_AXIS,))
+    return Program(cfg, env, network, optimizer, mesh)
+
+
+def _local_env_ids(cfg: TrainConfig, device_index) -> jax.Array:
+    local = cfg.num_envs // jax.device_count()
+    return device_index * local + jnp.arange(local)
+
+
+def init_seed(prog: Program, key: jax.Array, stages, stage: jax.Array) -> TrainState:
+    """One seed's initial state (all environments, unsharded). Jittable; vmapped over seeds. The stage
+    table and stage are arguments, not constants: XLA would otherwise constant-fold map generation."""
+    cfg, env = prog.cfg, prog.env
+    k_pool, k_net, k_env, key = jax.random.split(key, 4)
+    base = env.params_with_pool(env_lib.level_pool.build_pool(k_pool, env.config, stages, stage))
+    env_params = base._replace(pool_reserve=jnp.int32(cfg.pool_reserve()))
+    rollout = ppo.initial_rollout_state(env, env_params, cfg.network, k_env, jnp.arange(cfg.num_envs))
+    params = prog.network.init(k_net, networks.initial_carry(cfg.network, (1,)), rollout.obs[:1], rollout.start[:1])
+    return TrainState(params=params, opt_state=prog.optimizer.init(params), rollout=rollout,
+                      env_params=env_params, curriculum=curriculum.initial_state(), key=key, update=jnp.int32(0))
+
+
+def _all_finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
+
+
+def update(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
+    """One PPO update of one seed on this device's environments (inside shard_map and the seed vmap)."""
+    cfg, env, network = prog.cfg, prog.env, prog.network
+    key, k_roll, k_epochs, k_pool = jax.random.split(ts.key, 4)
+    env_ids = _local_env_ids(cfg, jax.lax.axis_index(ENV_AXIS))
+
+    rollout, traj, last_value, stats = ppo.rollout(env, network, ts.params, ts.env_params, ts.rollout, k_roll,
+                                                   env_ids, cfg.ppo)
+    advantages, targets = ppo.gae(traj.reward, traj.value, traj.done, last_value, cfg.ppo.gamma, cfg.ppo.gae_lambda)
+    params, opt_state, losses = ppo.update_epochs(network, prog.optimizer, ts.params, ts.opt_state,
+                                                  ts.rollout.carry, traj, advantages, targets, k_epochs, cfg.ppo,
+                                                  axis_name=ENV_AXIS)
+    stats = jax.lax.psum(stats, ENV_AXIS)
+
+    stage = ts.env_params.stage
+    cur, next_stage = curriculum.decide(ts.curriculum, stage, stats["episodes"], stats["successes"], cfg.curriculum)
+    env_params = ts.env_params
+    if cfg.curriculum.refresh_levels:
+        env_params = env_lib.refresh_pool(env, k_pool, env_params, cfg.curriculum.refresh_levels)
+
+    metrics = {**stats, **losses, "stage": stage, "next_stage": next_stage,
+               "finite": _all_finite(params) & jnp.isfinite(losses["loss"])}
+    new = TrainState(params=params, opt_state=opt_state, rollout=rollout, env_params=env_params, curriculum=cur,
+                     key=key, update=ts.update + 1)
+    return new, metrics
+
+
+def switch_stage(prog: Program, ts: TrainState, next_stage: jax.Array) -> TrainState:
+    """`ts` moved to `next_stage`: the pool rebuilt for it and every environment reset (one seed)."""
+    key, k_pool, k_reset = jax.random.split(ts.key, 3)
+    env_params = env_lib.rebuild_pool(prog.env, k_pool, ts.env_params, next_stage)
+    env_ids = _local_env_ids(prog.cfg, jax.lax.axis_index(ENV_AXIS))
+    rollout = ppo.initial_rollout_state(prog.env, env_params, prog.cfg.network, k_reset, env_ids)
+    return ts._replace(env_params=env_params, rollout=rollout, key=key)
+
+
+def update_seeds(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
+    """One update of every seed (leading axis S), then the stage switch of the seeds that earned one.
+
+    Rebuilding a pool is costly, so it runs only when some seed switches: under the seed vmap a cond on
+    a per-seed flag would become a select and rebuild every update.
+    """
+    ts, metrics = jax.vmap(lambda s: update(prog, s))(ts)
+    switched = metrics["next_stage"] != metrics["stage"]
+
+    def switch(ts):
+        moved = jax.vmap(lambda s, stage: switch_stage(prog, s, stage))(ts, metrics["next_stage"])
+        return jax.tree_util.tree_map(
+            lambda new, old: jnp.where(switched.reshape(switched.shape + (1,) * (new.ndim - 1)), new, old), moved, ts)
+
+    return jax.lax.cond(jnp.any(switched), switch, lambda ts: ts, ts), metrics
+
+
+def state_specs(state: TrainState) -> TrainState:
+    """PartitionSpecs of a seed-stacked TrainState: environments split over devices, the rest replicated."""
+    replicated = jax.tree_util.tree_map(lambda _: P(), state)
+    return replicated._replace(rollout=jax.tree_util.tree_map(lambda _: P(None, ENV_AXIS), state.rollout))
+
+
+def state_shardings(prog: Program, state: TrainState):
+    return jax.tree_util.tree_map(lambda spec: NamedSharding(prog.mesh, spec), state_specs(state))
+
+
+def make_init(prog: Program):
+    """`keys[S] -> TrainState` stacked over seeds (jitted), placed with its shardings."""
+    stages = env_lib.stage_table(prog.env.config)
+    stage = jnp.int32(prog.cfg.curriculum.start_stage)
+    per_seed = jax.vmap(lambda k, table, st: init_seed(prog, k, table, st), in_axes=(0, None, None))
+    abstract = jax.eval_shape(per_seed, jax.random.split(jax.random.PRNGKey(0), 1), stages, stage)
+    jitted = jax.jit(per_seed, out_shardings=jax.tree_util.tree_map(lambda s: NamedSharding(prog.mesh, s),
+                                                                     state_specs(abstract)))
+    return lambda keys: jitted(keys, stages, stage)
+
+
+def make_chunk(prog: Program, example: TrainState):
+    """jitted `TrainState -> (TrainState, metrics[S, K])`: K updates of every seed."""
+    k = prog.cfg.updates_per_chunk
+
+    def per_device(state):
+        state, metrics = jax.lax.scan(lambda s, _: update_seeds(prog, s), state, None, length=k)
+        return state, jax.tree_util.tree_map(lambda m: jnp.swapaxes(m, 0, 1), metrics)  # [K, S] -> [S, K]
+
+    specs = state_specs(example)
+    sharded = jax.shard_map(per_device, mesh=prog.mesh, in_specs=(specs,), out_specs=(specs, P()))
+    shardings = state_shardings(prog, example)
+    # No buffer donation: the host loop keeps the last completed state to checkpoint it on Ctrl-C.
+    return jax.jit(sharded, out_shardings=(shardings, None))

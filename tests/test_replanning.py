@@ -1,0 +1,134 @@
+"""Re-planning: a plan re-traced a few cells per step equals the full trace; a forced detour re-plans."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from holonav_jax import observations, planner
+from tests import oracles
+from tests.conftest import random_grid
+
+RES = 0.1
+
+
+def _incremental(field, start_rc, cells_per_call, max_points):
+    """Trace with `extend_plan` until it stops; returns (points, length, calls)."""
+    field = jnp.asarray(field, jnp.float32)
+    buffer = planner.full_plan(jnp.zeros((max_points, 2), jnp.float32), 0)
+    start_xy = (np.asarray(start_rc[::-1], np.float32) + 0.5) * RES
+    buffer = planner.start_replan(buffer, jnp.asarray(start_xy), RES)
+    extend = jax.jit(lambda b: planner.extend_plan(b, planner.field_lookup(field), field.shape, RES, cells_per_call))
+    calls = 0
+    while bool(buffer.tracing):
+        buffer = extend(buffer)
+        calls += 1
+        assert calls <= max_points
+    return np.asarray(buffer.points), int(buffer.length), calls
+
+
+@pytest.mark.parametrize("cells_per_call", [1, 7, 24])
+def test_incremental_trace_equals_the_full_trace(cells_per_call):
+    rng = np.random.default_rng(cells_per_call)
+    for _ in range(4):
+        free = ~random_grid(rng, 40, 0.12, blobs=4)
+        cells = np.argwhere(free)
+        goal, start = cells[rng.integers(len(cells))], cells[rng.integers(len(cells))]
+        field = oracles.dijkstra(free, tuple(goal), RES).astype(np.float32)
+        if not np.isfinite(field[tuple(start)]):
+            continue
+        want_cells, want_length = planner.trace(jnp.asarray(field), jnp.asarray(start), RES, 300)
+        points, length, calls = _incremental(field, start, cells_per_call, 300)
+        assert length == int(want_length)
+        assert calls == math.ceil(length / cells_per_call)
+        np.testing.assert_allclose(points[:length], (np.asarray(want_cells)[:length, ::-1] + 0.5) * RES, atol=1e-6)
+
+
+def test_trace_from_an_unreachable_cell_steps_onto_the_field_or_stops():
+    field = np.full((5, 5), np.inf, np.float32)
+    field[2, 3], field[2, 4] = 0.1, 0.0  # goal (2, 4); (2, 2) itself is inf (inside the inflation margin)
+    points, length, _ = _incremental(field, np.array([2, 2]), 4, 16)
+    np.testing.assert_allclose(points[:length], [[0.25, 0.25], [0.35, 0.25], [0.45, 0.25]], atol=1e-6)
+    points, length, _ = _incremental(field, np.array([0, 0]), 4, 16)  # nothing reachable around: one point
+    assert length == 1
+
+
+def test_buffer_full_cuts_the_plan_like_the_full_trace():
+    free = np.ones((3, 40), bool)
+    field = oracles.dijkstra(free, (1, 39), RES).astype(np.float32)
+    points, length, _ = _incremental(field, np.array([1, 0]), 5, 12)
+    assert length == 12
+    np.testing.assert_allclose(points[:, 0], (np.arange(12) + 0.5) * RES, atol=1e-6)
+
+
+def _detour_pose(params, lid, min_plan_distance):
+    """A free pose (clearance > 0.6 m, reachable) at least `min_plan_distance` from the level's plan."""
+    levels = params.pool.levels
+    res = RES
+    dist = np.asarray(levels.distance[lid])
+    field = np.asarray(levels.plan_field[lid])
+    plan = np.asarray(levels.plan[lid])[: int(levels.plan_length[lid])]
+    rows, cols = np.nonzero((dist > 0.6) & np.isfinite(field) & (field > 3.0))
+    centres = np.stack([(cols + 0.5) * res, (rows + 0.5) * res], 1)
+    away = np.min(np.linalg.norm(centres[:, None] - plan[None], axis=2), axis=1)
+    k = int(np.argmax(away >= min_plan_distance))
+    assert away[k] >= min_plan_distance, "no pose far enough from the plan in this level"
+    return np.array([centres[k, 0] + 0.02, centres[k, 1] - 0.03, 0.4], np.float32), (rows[k], cols[k])
+
+
+def test_forced_detour_replans_from_the_robot(env1):
+    env, params = env1
+    cfg = env.config
+    step = jax.jit(env.step_env)
+    _, state = env.reset(jax.random.PRNGKey(11), params)
+    lid = int(state.level_id)
+    pose, cell = _detour_pose(params, lid, 1.5)
+    state = state._replace(pose=jnp.asarray(pose))  # the robot was pushed off its plan
+    stop = jnp.zeros(2)
+
+    obs, state, _, terminated, _, info = step(jax.random.PRNGKey(0), state, stop, params)
+    assert bool(info["replanned"]) and not bool(terminated)
+    assert float(info["reward_terms"]["approach_plan"]) == 0.0  # no reward for the plan jumping to the robot
+    np.testing.assert_allclose(state.plan.points[0], (np.array(cell[::-1]) + 0.5) * RES, atol=1e-6)
+    assert float(state.plan_distance) < RES
+    assert int(state.plan.length) == cfg.plan.replan_cells_per_step and bool(state.plan.tracing)
+
+    field = params.pool.levels.plan_field[lid]
+    want_cells, want_length = planner.trace(field, jnp.asarray(cell), RES, cfg.plan.max_points)
+    want = (np.asarray(want_cells)[:, ::-1] + 0.5) * RES
+    idx = observations.layout(1, cfg.laser.num_beams, cfg.plan.num_waypoints)
+    # The subgoal (2 m ahead) is right on the very first step: the first 24 cells hold it.
+    subgoal = np.asarray(planner.subgoal(jnp.asarray(want), want_length, 0, 2.0, params.pool.levels.goal[lid]))
+    rel = subgoal - pose[:2]
+    np.testing.assert_allclose(obs[idx["subgoal"]], [np.hypot(*rel), _wrap(math.atan2(rel[1], rel[0]) - pose[2])],
+                               atol=1e-4)
+
+    steps = 1
+    while bool(state.plan.tracing):
+        obs, state, _, _, _, info = step(jax.random.PRNGKey(steps), state, stop, params)
+        assert not bool(info["replanned"])  # the robot is on its new plan
+        steps += 1
+    assert int(state.plan.length) == int(want_length)
+    assert steps == math.ceil(int(want_length) / cfg.plan.replan_cells_per_step)
+    np.testing.assert_allclose(state.plan.points[: int(want_length)], want[: int(want_length)], atol=1e-6)
+    # Done: the waypoints are every 5th point of the new plan.
+    wp = np.asarray(planner.waypoints(jnp.asarray(want), want_length, 0, cfg.plan.num_waypoints, 5))
+    rel = wp - pose[:2]
+    want_obs = np.stack([np.hypot(rel[:, 0], rel[:, 1]), _wrap(np.arctan2(rel[:, 1], rel[:, 0]) - pose[2])], 1)
+    np.testing.assert_allclose(np.asarray(obs[idx["waypoints"]]).reshape(-1, 2), want_obs, atol=1e-4)
+
+
+def test_no_replan_within_the_distance(env1):
+    env, params = env1
+    _, state = env.reset(jax.random.PRNGKey(12), params)
+    _, state, *_, info = jax.jit(env.step_env)(jax.random.PRNGKey(0), state, jnp.array([0.3, 0.0]), params)
+    assert not bool(info["replanned"]) and not bool(state.plan.tracing)
+    np.testing.assert_array_equal(state.plan.points, params.pool.levels.plan[state.level_id])
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi

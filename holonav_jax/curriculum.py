@@ -18,6 +18,20 @@ from holonav_jax.config import NUM_STAGES
 from holonav_jax.train_config import CurriculumConfig
 
 
+class CurriculumParams(NamedTuple):
+    """The thresholds as arrays in the training state: changing one does not recompile."""
+
+    advance_success: jax.Array
+    min_episodes: jax.Array
+    step_back: jax.Array  # bool
+    step_back_success: jax.Array
+
+    @classmethod
+    def from_config(cls, cfg: CurriculumConfig) -> "CurriculumParams":
+        return cls(advance_success=jnp.float32(cfg.advance_success), min_episodes=jnp.int32(cfg.min_episodes),
+                   step_back=jnp.asarray(cfg.step_back), step_back_success=jnp.float32(cfg.step_back_success))
+
+
 class CurriculumState(NamedTuple):
     episodes: jax.Array  # int32 episodes finished in the current stage since the last decision
     successes: jax.Array  # int32 of which reached the goal
@@ -28,7 +42,7 @@ def initial_state() -> CurriculumState:
 
 
 def decide(state: CurriculumState, stage: jax.Array, episodes: jax.Array, successes: jax.Array,
-           cfg: CurriculumConfig) -> tuple[CurriculumState, jax.Array]:
+           cfg: CurriculumParams) -> tuple[CurriculumState, jax.Array]:
     """Add one update's finished episodes; (new counts, stage for the next update). Jittable."""
     episodes = state.episodes + episodes.astype(jnp.int32)
     successes = state.successes + successes.astype(jnp.int32)

@@ -21,7 +21,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from holonav_jax import crowd as crowd_lib
-from holonav_jax import hashrng, level_pool, lidar, maps, observations, planner, rewards, robot
+from holonav_jax import (
+    hashrng,
+    level_pool,
+    lidar,
+    maps,
+    observations,
+    planner,
+    rewards,
+    robot,
+)
 from holonav_jax.config import EnvConfig
 from holonav_jax.crowd import CrowdState
 from holonav_jax.level_pool import LevelPool

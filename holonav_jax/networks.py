@@ -13,9 +13,9 @@ standard deviation is a state-independent learned parameter.
 
 from __future__ import annotations
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import flax.linen as nn
 
 from holonav_jax import observations
 from holonav_jax.train_config import NetworkConfig
@@ -46,18 +46,29 @@ def preprocess(obs: jax.Array, agent: int, num_beams: int, num_waypoints: int, m
 
 
 class ScanEncoder(nn.Module):
-    """f32[..., B] scan -> f32[..., features]: grouped dense layers (non-overlapping convolutions)."""
+    """f32[..., B] scan -> f32[..., features]: non-overlapping 1-D convolutions (kernel = stride = group).
+
+    `kind="dense"` writes each layer as reshape + matrix product (fast on a CPU); `kind="conv"` uses
+    `nn.Conv` for the same function (for comparison: `experiments/bench_train.py network.scan_encoder=conv`).
+    """
 
     groups: tuple[int, ...]
     channels: tuple[int, ...]
     features: int
+    kind: str = "dense"
 
     @nn.compact
     def __call__(self, scan: jax.Array) -> jax.Array:
         x = scan[..., None]  # [..., B, 1]
         for i, (group, channels) in enumerate(zip(self.groups, self.channels)):
-            x = x.reshape(*x.shape[:-2], x.shape[-2] // group, group * x.shape[-1])
-            x = nn.relu(nn.Dense(channels, name=f"conv{i}")(x))
+            if self.kind == "conv":
+                batch = x.shape[:-2]
+                y = nn.Conv(channels, kernel_size=(group,), strides=(group,), padding="VALID", name=f"conv{i}")(
+                    x.reshape(-1, *x.shape[-2:]))
+                x = nn.relu(y.reshape(*batch, *y.shape[-2:]))
+            else:
+                x = x.reshape(*x.shape[:-2], x.shape[-2] // group, group * x.shape[-1])
+                x = nn.relu(nn.Dense(channels, name=f"conv{i}")(x))
         x = x.reshape(*x.shape[:-2], -1)
         return nn.relu(nn.Dense(self.features, name="dense")(x))
 
@@ -74,7 +85,8 @@ class ActorCritic(nn.Module):
 
     def setup(self):
         c = self.config
-        self.scan_encoder = ScanEncoder(tuple(c.scan_groups), tuple(c.scan_channels), c.scan_features)
+        self.scan_encoder = ScanEncoder(tuple(c.scan_groups), tuple(c.scan_channels), c.scan_features,
+                                        c.scan_encoder)
         self.joint = nn.Dense(c.joint_features)
         self.lstm = nn.OptimizedLSTMCell(c.lstm_size)
         self.actor_hidden = nn.Dense(c.head_size)

@@ -50,6 +50,20 @@ class Transition(NamedTuple):
     done: jax.Array  # episode ended at this step (terminated or truncated)
 
 
+class PPOHyper(NamedTuple):
+    """PPO numbers as arrays in the training state: changing one does not recompile."""
+
+    gamma: jax.Array
+    gae_lambda: jax.Array
+    clip_epsilon: jax.Array
+    entropy_coef: jax.Array
+    value_coef: jax.Array
+
+    @classmethod
+    def from_config(cls, cfg: PPOConfig) -> "PPOHyper":
+        return cls(*(jnp.float32(getattr(cfg, name)) for name in cls._fields))
+
+
 # Per-rollout statistics (sums over the environments of this device; `train.py` reduces them).
 EPISODE_STATS = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
 
@@ -68,8 +82,8 @@ def initial_rollout_state(env: NavEnv, env_params: EnvParams, net_config, key: j
 
 
 def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvParams, state: RolloutState,
-            key: jax.Array, env_ids: jax.Array,
-            cfg: PPOConfig) -> tuple[RolloutState, Transition, jax.Array, dict[str, jax.Array]]:
+            key: jax.Array, env_ids: jax.Array, cfg: PPOConfig,
+            hp: PPOHyper) -> tuple[RolloutState, Transition, jax.Array, dict[str, jax.Array]]:
     """T steps of every environment: (next state, transitions, V of the next observation, statistics).
 
     `env_ids` (int32[N]) are the environments' global indices (their random streams)."""
@@ -88,7 +102,7 @@ def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvP
             keys[:, 1], rs.env_state, command, env_params)
         # Bootstrap a time-limit ending from the observation the episode ended on.
         _, _, _, final_value = network.apply(net_params, carry, info["final_observation"], jnp.zeros(num_envs, bool))
-        reward = reward + cfg.gamma * jnp.where(truncated, final_value, 0.0)
+        reward = reward + hp.gamma * jnp.where(truncated, final_value, 0.0)
         done = terminated | truncated
         transition = Transition(obs=rs.obs, start=rs.start, action=action, log_prob=log_prob, value=value,
                                 reward=reward, done=done)
@@ -107,8 +121,8 @@ def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvP
     return state, transitions, last_value, jax.tree_util.tree_map(jnp.sum, stats)
 
 
-def gae(rewards: jax.Array, values: jax.Array, dones: jax.Array, last_value: jax.Array, gamma: float,
-        lam: float) -> tuple[jax.Array, jax.Array]:
+def gae(rewards: jax.Array, values: jax.Array, dones: jax.Array, last_value: jax.Array, gamma,
+        lam) -> tuple[jax.Array, jax.Array]:
     """(advantages, value targets), both f32[T, N]. `dones[t]` cuts the trace after step t."""
 
     def step(carry, x):
@@ -137,7 +151,7 @@ def sequence_forward(network: ActorCritic, net_params: Any, carry: LSTMCarry, ob
 
 
 def ppo_loss(network: ActorCritic, net_params: Any, carry: LSTMCarry, batch: Transition, advantages: jax.Array,
-             targets: jax.Array, cfg: PPOConfig, axis_name: str | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
+             targets: jax.Array, cfg: PPOConfig, hp: PPOHyper, axis_name: str | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Clipped-surrogate PPO loss of one minibatch of sequences, and its parts (advantages are
     normalised with the statistics of the whole minibatch, over every device of `axis_name`)."""
     mean, log_std, value = sequence_forward(network, net_params, carry, batch.obs, batch.start)
@@ -149,28 +163,33 @@ def ppo_loss(network: ActorCritic, net_params: Any, carry: LSTMCarry, batch: Tra
         var = jnp.mean((advantages - mean_adv) ** 2)
         var = var if axis_name is None else jax.lax.pmean(var, axis_name)
         advantages = (advantages - mean_adv) / (jnp.sqrt(var) + 1e-8)
-    clipped = jnp.clip(ratio, 1.0 - cfg.clip_epsilon, 1.0 + cfg.clip_epsilon)
+    clipped = jnp.clip(ratio, 1.0 - hp.clip_epsilon, 1.0 + hp.clip_epsilon)
     policy_loss = -jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
     value_loss = 0.5 * jnp.mean((value - targets) ** 2)
     entropy = jnp.mean(networks.gaussian_entropy(log_std))
-    total = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
+    total = policy_loss + hp.value_coef * value_loss - hp.entropy_coef * entropy
     parts = {"policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy,
              "approx_kl": jnp.mean((ratio - 1.0) - log_ratio),
-             "clip_fraction": jnp.mean(jnp.abs(ratio - 1.0) > cfg.clip_epsilon)}
+             "clip_fraction": jnp.mean(jnp.abs(ratio - 1.0) > hp.clip_epsilon)}
     return total, parts
 
 
 def make_optimizer(cfg: PPOConfig, num_updates: int) -> optax.GradientTransformation:
-    """Adam after global-norm clipping; the learning rate decays linearly to 0 when annealing."""
+    """Adam after global-norm clipping; the learning rate decays linearly to 0 when annealing. Learning
+    rate and clipping norm live in the optimizer state (`optax.inject_hyperparams`), not in the program."""
     steps_per_update = cfg.epochs * cfg.num_minibatches
     lr = (optax.linear_schedule(cfg.learning_rate, 0.0, num_updates * steps_per_update)
           if cfg.anneal_learning_rate else cfg.learning_rate)
-    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5))
+
+    def chain(learning_rate, max_grad_norm):
+        return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.adam(learning_rate, eps=1e-5))
+
+    return optax.inject_hyperparams(chain)(learning_rate=lr, max_grad_norm=cfg.max_grad_norm)
 
 
 def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation, net_params: Any, opt_state: Any,
                   initial_carry: LSTMCarry, transitions: Transition, advantages: jax.Array, targets: jax.Array,
-                  key: jax.Array, cfg: PPOConfig, axis_name: str | None = None):
+                  key: jax.Array, cfg: PPOConfig, hp: PPOHyper, axis_name: str | None = None):
     """`cfg.epochs` passes of minibatch updates: (params, optimizer state, mean loss parts).
 
     Minibatch j holds the environments j, j + M, j + 2M, ... (M = num_minibatches), in a random order
@@ -179,7 +198,7 @@ def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation,
     num_envs = transitions.reward.shape[1]
     per_batch = num_envs // cfg.num_minibatches
     members = jnp.arange(num_envs).reshape(per_batch, cfg.num_minibatches).T  # [M, B]: strided sets
-    grad_fn = jax.value_and_grad(lambda p, *a: ppo_loss(network, p, *a, cfg, axis_name), has_aux=True)
+    grad_fn = jax.value_and_grad(lambda p, *a: ppo_loss(network, p, *a, cfg, hp, axis_name), has_aux=True)
 
     def minibatch_step(carry, idx):
         params, opt = carry

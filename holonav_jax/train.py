@@ -73,7 +73,10 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
         preset = pairs.get("preset", TrainConfig.preset)
         if preset not in PRESETS:
             raise UsageError(f"preset: must be one of {sorted(PRESETS)}, got {preset!r}")
-        cfg = cli.parse(TrainConfig, list(argv), defaults=PRESETS[preset])
+        for key in ("env.agent", "env.stage"):
+            if key in pairs:
+                raise UsageError(f"{key}: set agent= / curriculum.start_stage= instead")
+        cfg = cli.parse(TrainConfig, list(argv), defaults=PRESETS[preset]).with_env_resolved()
         run_dir = Path(cfg.runs_dir) / cfg.run_name
         if run_dir.exists():
             raise UsageError(f"name: run folder {run_dir} exists; continue it with resume={run_dir} or pick another name=")
@@ -121,6 +124,10 @@ class CsvLog:
             csv.DictWriter(f, self.columns).writerows(rows)
 
 
+def _per_episode(episodes: float, total: float) -> float:
+    return total / episodes if episodes else math.nan
+
+
 def metric_rows(cfg: TrainConfig, metrics: dict[str, Any], first_update: int, steps_per_s: float) -> list[dict]:
     """One row per (seed, update) of a chunk's metrics ([S, K] arrays)."""
     rows = []
@@ -129,14 +136,13 @@ def metric_rows(cfg: TrainConfig, metrics: dict[str, Any], first_update: int, st
         for k in range(updates):
             m = {name: float(v[s, k]) for name, v in metrics.items()}
             episodes = m["episodes"]
-            per_episode = lambda x: x / episodes if episodes else math.nan  # noqa: E731
             steps = cfg.num_envs * cfg.ppo.rollout_steps
             update = first_update + k + 1
             rows.append({
                 "seed": cfg.seed + s, "update": update, "env_steps": update * steps, "stage": int(m["stage"]),
-                "episodes": int(episodes), "success_rate": per_episode(m["successes"]),
-                "collision_rate": per_episode(m["collisions"]), "timeout_rate": per_episode(m["timeouts"]),
-                "mean_return": per_episode(m["return_sum"]), "mean_length": per_episode(m["length_sum"]),
+                "episodes": int(episodes), "success_rate": _per_episode(episodes, m["successes"]),
+                "collision_rate": _per_episode(episodes, m["collisions"]), "timeout_rate": _per_episode(episodes, m["timeouts"]),
+                "mean_return": _per_episode(episodes, m["return_sum"]), "mean_length": _per_episode(episodes, m["length_sum"]),
                 **{f"reward_{t}": m[f"reward_{t}"] / steps for t in TERMS},
                 "replans_per_step": m["replans"] / steps,
                 **{name: m[name] for name in ("loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")},
@@ -223,7 +229,7 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
           flush=True)
     steps_per_chunk = cfg.updates_per_chunk * cfg.steps_per_update
     progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update)
-    chunks_since_save, status = 0, 0
+    chunks_since_save, status, warned_invalid = 0, 0, False
     try:
         while done_updates < cfg.num_updates:
             t0 = time.perf_counter()
@@ -236,6 +242,11 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
                       f"in {run_dir / CHECKPOINT_DIR} is intact (lower ppo.learning_rate?)", file=sys.stderr)
                 state = None  # never saved
                 return 1
+            if np.any(metrics["invalid_levels"]) and not warned_invalid:
+                print(f"warning: {int(np.max(metrics['invalid_levels']))} pool levels have no start reaching their goal "
+                      "after map.max_generation_attempts redraws (their episodes time out); the stage table asks "
+                      "for more than the map holds", file=sys.stderr)
+                warned_invalid = True
             steps_per_s = cfg.num_seeds * steps_per_chunk / elapsed
             rows = metric_rows(cfg, metrics, done_updates, steps_per_s)
             metrics_log.append(rows)
@@ -260,11 +271,21 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
     return status
 
 
+def use_cpu_cores() -> None:
+    """One XLA CPU device per core, so the environments split over the cores: XLA runs the environment's
+    kernels single-threaded (measured: 2 devices double the steps per second on 2 cores). Only the host
+    (CPU) platform is affected; `XLA_FLAGS` that already set a device count win. Call before JAX starts."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={os.cpu_count() or 1}".strip()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if any(a in ("-h", "--help", "help") for a in argv):
         print(usage())
         return 0
+    use_cpu_cores()
     import jax
 
     if os.environ.get("JAX_COORDINATOR_ADDRESS"):  # multi-host: one process per host

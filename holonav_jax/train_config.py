@@ -24,6 +24,7 @@ class NetworkConfig:
     scan_groups: tuple[int, ...] = (8, 3)  # beams (then vectors) per group, layer by layer: 360 -> 45 -> 15
     scan_channels: tuple[int, ...] = (16, 32)  # features per group output, layer by layer
     scan_features: int = 64  # dense layer after the flattened groups
+    scan_encoder: str = "dense"  # "dense" (reshape + matmul, fast on CPU) or "conv" (nn.Conv, same function)
     joint_features: int = 64  # after joining the scan features with the planner features
     lstm_size: int = 64
     head_size: int = 64  # hidden layer of the actor and of the critic head
@@ -95,6 +96,10 @@ class TrainConfig:
     def resolved_env(self) -> EnvConfig:
         return dataclasses.replace(self.env, agent=self.agent, stage=self.curriculum.start_stage)
 
+    def with_env_resolved(self) -> "TrainConfig":
+        """This config with `env.agent` / `env.stage` copied from `agent` / `curriculum.start_stage`."""
+        return dataclasses.replace(self, env=self.resolved_env())
+
     def pool_reserve(self) -> int:
         """Pool slots next in line for a refresh that resets never pick: an episode started now ends
         before its level is replaced (refresh_levels per update, episodes up to episode_steps)."""
@@ -116,8 +121,8 @@ def _fail(setting: str, message: str) -> None:
 
 def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
     """Raise ValueError naming the first setting that cannot work; return `cfg` otherwise."""
-    if cfg.env.agent != EnvConfig.agent or cfg.env.stage != EnvConfig.stage:
-        _fail("env.agent/env.stage", "set agent= and curriculum.start_stage= instead")
+    if (cfg.env.agent, cfg.env.stage) != (cfg.agent, cfg.curriculum.start_stage):
+        _fail("env.agent/env.stage", "set agent= and curriculum.start_stage= instead (see `with_env_resolved`)")
     if not 1 <= cfg.agent <= 6:
         _fail("agent", f"must be in 1..6 (paper Table I), got {cfg.agent}")
     if cfg.preset not in PRESETS:
@@ -146,6 +151,8 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
     beams = cfg.env.laser.num_beams
     if beams % math.prod(n.scan_groups):
         _fail("network.scan_groups", f"their product ({math.prod(n.scan_groups)}) must divide laser.num_beams ({beams})")
+    if n.scan_encoder not in ("dense", "conv"):
+        _fail("network.scan_encoder", f"must be dense or conv, got {n.scan_encoder!r}")
     for name in ("scan_features", "joint_features", "lstm_size", "head_size"):
         if getattr(n, name) < 1:
             _fail(f"network.{name}", f"must be >= 1, got {getattr(n, name)}")

@@ -15,15 +15,25 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
-from holonav_jax import curriculum, env as env_lib, networks, ppo
+from holonav_jax import curriculum, networks, ppo
+from holonav_jax import env as env_lib
 from holonav_jax.curriculum import CurriculumState
 from holonav_jax.env import EnvParams, NavEnv
 from holonav_jax.ppo import RolloutState
 from holonav_jax.train_config import TrainConfig
 
 ENV_AXIS = "env"
+
+
+class Hyper(NamedTuple):
+    """Training numbers kept in the state rather than compiled in (the learning rate and gradient clip
+    are in the optimizer state)."""
+
+    ppo: ppo.PPOHyper
+    curriculum: curriculum.CurriculumParams
 
 
 class TrainState(NamedTuple):
@@ -34,6 +44,7 @@ class TrainState(NamedTuple):
     rollout: RolloutState  # environments, last observations, LSTM carries (sharded over devices)
     env_params: EnvParams  # stage, level pool, reward weights, ...
     curriculum: CurriculumState
+    hyper: Hyper
     key: jax.Array
     update: jax.Array  # int32 updates done
 
@@ -69,7 +80,10 @@ def init_seed(prog: Program, key: jax.Array, stages, stage: jax.Array) -> TrainS
     rollout = ppo.initial_rollout_state(env, env_params, cfg.network, k_env, jnp.arange(cfg.num_envs))
     params = prog.network.init(k_net, networks.initial_carry(cfg.network, (1,)), rollout.obs[:1], rollout.start[:1])
     return TrainState(params=params, opt_state=prog.optimizer.init(params), rollout=rollout,
-                      env_params=env_params, curriculum=curriculum.initial_state(), key=key, update=jnp.int32(0))
+                      env_params=env_params, curriculum=curriculum.initial_state(),
+                      hyper=Hyper(ppo=ppo.PPOHyper.from_config(cfg.ppo),
+                                  curriculum=curriculum.CurriculumParams.from_config(cfg.curriculum)),
+                      key=key, update=jnp.int32(0))
 
 
 def _all_finite(tree) -> jax.Array:
@@ -83,23 +97,26 @@ def update(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Arr
     env_ids = _local_env_ids(cfg, jax.lax.axis_index(ENV_AXIS))
 
     rollout, traj, last_value, stats = ppo.rollout(env, network, ts.params, ts.env_params, ts.rollout, k_roll,
-                                                   env_ids, cfg.ppo)
-    advantages, targets = ppo.gae(traj.reward, traj.value, traj.done, last_value, cfg.ppo.gamma, cfg.ppo.gae_lambda)
+                                                   env_ids, cfg.ppo, ts.hyper.ppo)
+    advantages, targets = ppo.gae(traj.reward, traj.value, traj.done, last_value, ts.hyper.ppo.gamma,
+                                  ts.hyper.ppo.gae_lambda)
     params, opt_state, losses = ppo.update_epochs(network, prog.optimizer, ts.params, ts.opt_state,
                                                   ts.rollout.carry, traj, advantages, targets, k_epochs, cfg.ppo,
-                                                  axis_name=ENV_AXIS)
+                                                  ts.hyper.ppo, axis_name=ENV_AXIS)
     stats = jax.lax.psum(stats, ENV_AXIS)
 
     stage = ts.env_params.stage
-    cur, next_stage = curriculum.decide(ts.curriculum, stage, stats["episodes"], stats["successes"], cfg.curriculum)
+    cur, next_stage = curriculum.decide(ts.curriculum, stage, stats["episodes"], stats["successes"],
+                                          ts.hyper.curriculum)
     env_params = ts.env_params
     if cfg.curriculum.refresh_levels:
         env_params = env_lib.refresh_pool(env, k_pool, env_params, cfg.curriculum.refresh_levels)
 
     metrics = {**stats, **losses, "stage": stage, "next_stage": next_stage,
-               "finite": _all_finite(params) & jnp.isfinite(losses["loss"])}
-    new = TrainState(params=params, opt_state=opt_state, rollout=rollout, env_params=env_params, curriculum=cur,
-                     key=key, update=ts.update + 1)
+               "finite": _all_finite(params) & jnp.isfinite(losses["loss"]),
+               "invalid_levels": jnp.sum(~env_params.pool.levels.valid)}
+    new = ts._replace(params=params, opt_state=opt_state, rollout=rollout, env_params=env_params, curriculum=cur,
+                      key=key, update=ts.update + 1)
     return new, metrics
 
 

@@ -1,0 +1,129 @@
+"""Training figures from run folders.
+
+    python -m holonav_jax.plots runs/agent1_seed0 runs/agent2_seed0 [--out figures/] [--smooth 10]
+
+Writes `training_success.png` (the paper's training figure: success rate over environment steps, one
+line per run and seed, curriculum stage switches marked) and `reward_terms.png` (the mean of every
+reward term per step over time, one panel per term) into `--out`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from holonav_jax.rewards import TERMS
+
+
+def read_run(run_dir: Path) -> dict[int, dict[str, np.ndarray]]:
+    """seed -> column -> values (float, NaN where empty) of a run's metrics.csv."""
+    path = Path(run_dir) / "metrics.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (no metrics.csv)")
+    by_seed: dict[int, dict[str, list[float]]] = {}
+    with path.open() as f:
+        for row in csv.DictReader(f):
+            cols = by_seed.setdefault(int(row["seed"]), {k: [] for k in row})
+            for k, v in row.items():
+                cols[k].append(float(v) if v not in ("", None) else np.nan)
+    return {s: {k: np.asarray(v) for k, v in cols.items()} for s, cols in by_seed.items()}
+
+
+def smoothed_success(cols: dict[str, np.ndarray], window: int) -> np.ndarray:
+    """Success rate over the last `window` updates, weighted by the episodes each finished."""
+    episodes = np.nan_to_num(cols["episodes"])
+    successes = np.nan_to_num(cols["success_rate"]) * episodes
+    kernel = np.ones(max(window, 1))
+    num = np.convolve(successes, kernel)[: len(successes)]
+    den = np.convolve(episodes, kernel)[: len(episodes)]
+    return np.where(den > 0, num / np.maximum(den, 1e-9), np.nan)
+
+
+def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean over the last `window` entries (fewer at the start)."""
+    kernel = np.ones(max(window, 1))
+    total = np.convolve(values, kernel)[: len(values)]
+    count = np.convolve(np.ones_like(values), kernel)[: len(values)]
+    return total / count
+
+
+def plot_success(runs: dict[str, dict], out: Path, window: int) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4.8))
+    for (label, seeds), color in zip(runs.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10):
+        for seed, cols in seeds.items():
+            steps = cols["env_steps"]
+            name = label if len(seeds) == 1 else f"{label} seed {seed}"
+            ax.plot(steps, smoothed_success(cols, window), color=color, label=name, lw=1.4)
+            switches = np.nonzero(np.diff(cols["stage"]) != 0)[0] + 1
+            for i in switches:
+                ax.axvline(steps[i], color=color, lw=0.6, ls=":", alpha=0.7)
+                ax.annotate(f"{int(cols['stage'][i])}", (steps[i], 1.01), color=color, fontsize=8, ha="center",
+                            xycoords=("data", "axes fraction"))
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(f"success rate ({window}-update window)")
+    ax.set_ylim(0, 1)
+    ax.set_title("Training success; dotted lines: curriculum stage switches (number = new stage)", fontsize=10, pad=14)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    path = out / "training_success.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_reward_terms(runs: dict[str, dict], out: Path, window: int) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols_n = 4
+    rows_n = int(np.ceil(len(TERMS) / cols_n))
+    fig, axes = plt.subplots(rows_n, cols_n, figsize=(14, 3 * rows_n), squeeze=False)
+    for ax, term in zip(axes.flat, TERMS):
+        for (label, seeds), color in zip(runs.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10):
+            for seed, cols in seeds.items():
+                y = trailing_mean(np.nan_to_num(cols[f"reward_{term}"]), window)
+                ax.plot(cols["env_steps"], y, color=color, lw=1, label=label if len(seeds) == 1 else f"{label} s{seed}")
+        ax.set_title(term, fontsize=10)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(TERMS):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    fig.supxlabel("environment steps")
+    fig.supylabel("mean reward per step")
+    fig.tight_layout()
+    path = out / "reward_terms.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("runs", nargs="+", help="run folders (runs/<name>)")
+    ap.add_argument("--out", default=".", help="folder for the PNGs")
+    ap.add_argument("--smooth", type=int, default=10, help="updates in the smoothing window")
+    args = ap.parse_args(argv)
+    try:
+        runs = {Path(r).name: read_run(Path(r)) for r in args.runs}
+    except FileNotFoundError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for path in (plot_success(runs, out, args.smooth), plot_reward_terms(runs, out, args.smooth)):
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

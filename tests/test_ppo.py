@@ -1,0 +1,155 @@
+"""PPO pieces against references: GAE, LSTM resets, the loss at the old policy, the curriculum switch."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from holonav_jax import curriculum, networks, ppo
+from holonav_jax.config import EnvConfig
+from holonav_jax.train_config import CurriculumConfig, NetworkConfig, PPOConfig
+
+
+def _gae_reference(rewards, values, dones, last_value, gamma, lam):
+    """Textbook GAE, one environment at a time, plain Python loops."""
+    t_max, n = rewards.shape
+    adv = np.zeros((t_max, n))
+    for e in range(n):
+        running = 0.0
+        for t in reversed(range(t_max)):
+            next_value = last_value[e] if t == t_max - 1 else values[t + 1, e]
+            keep = 0.0 if dones[t, e] else 1.0
+            delta = rewards[t, e] + gamma * next_value * keep - values[t, e]
+            running = delta + gamma * lam * keep * running
+            adv[t, e] = running
+    return adv, adv + values
+
+
+def test_gae_matches_the_reference():
+    rng = np.random.default_rng(0)
+    t_max, n = 23, 5
+    rewards, values = rng.normal(size=(t_max, n)), rng.normal(size=(t_max, n))
+    dones, last = rng.random((t_max, n)) < 0.15, rng.normal(size=n)
+    adv, target = ppo.gae(jnp.asarray(rewards, jnp.float32), jnp.asarray(values, jnp.float32), jnp.asarray(dones),
+                          jnp.asarray(last, jnp.float32), 0.99, 0.95)
+    want_adv, want_target = _gae_reference(rewards, values, dones, last, 0.99, 0.95)
+    np.testing.assert_allclose(adv, want_adv, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(target, want_target, rtol=1e-4, atol=1e-4)
+
+
+def test_gae_hand_case():
+    """Two steps, episode ends after the first: A0 = r0 - V0, A1 = r1 + g V_last - V1."""
+    adv, _ = ppo.gae(jnp.array([[1.0], [2.0]]), jnp.array([[0.5], [0.25]]), jnp.array([[True], [False]]),
+                     jnp.array([4.0]), 0.9, 0.8)
+    np.testing.assert_allclose(adv[:, 0], [1.0 - 0.5, 2.0 + 0.9 * 4.0 - 0.25], rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def network():
+    cfg = NetworkConfig(scan_groups=(4, 3), scan_channels=(4, 8), scan_features=8, joint_features=8, lstm_size=6,
+                        head_size=8)
+    env_cfg = EnvConfig().replace(agent=1, num_beams=36)
+    net = networks.make_network(cfg, env_cfg)
+    obs = jnp.abs(jax.random.normal(jax.random.PRNGKey(0), (9, 3, 36 + 104)))
+    params = net.init(jax.random.PRNGKey(1), networks.initial_carry(cfg, (3,)), obs[0], jnp.zeros(3, bool))
+    return net, cfg, params, obs
+
+
+def test_lstm_carry_is_reset_at_episode_starts(network):
+    net, cfg, params, obs = network
+    start = jnp.zeros((9, 3), bool).at[4, 1].set(True)
+    carry = jax.tree_util.tree_map(lambda x: x + 0.7, networks.initial_carry(cfg, (3,)))  # a non-zero carry
+    mean, _, value = ppo.sequence_forward(net, params, carry, obs, start)
+    # Environment 1 from step 4 on must equal a fresh sequence started there from a zero carry.
+    fresh_mean, _, fresh_value = ppo.sequence_forward(net, params, networks.initial_carry(cfg, (3,)), obs[4:],
+                                                      jnp.zeros((5, 3), bool))
+    np.testing.assert_allclose(mean[4:, 1], fresh_mean[:, 1], atol=1e-6)
+    np.testing.assert_allclose(value[4:, 1], fresh_value[:, 1], atol=1e-6)
+    # ... while environment 0 (no reset) still remembers its carry.
+    assert not np.allclose(mean[4:, 0], fresh_mean[:, 0], atol=1e-4)
+    # The step-wise call used while acting agrees with the sequence replay used in the update.
+    c = carry
+    for t in range(9):
+        c, m, _, v = net.apply(params, c, obs[t], start[t])
+        np.testing.assert_allclose(m, mean[t], atol=1e-5)
+        np.testing.assert_allclose(v, value[t], atol=1e-5)
+
+
+def test_loss_at_the_old_policy(network):
+    """At the policy that collected the data: ratio 1, KL 0, nothing clipped; the policy loss is
+    -mean(normalised advantages) = 0, and the value loss is half the mean squared error."""
+    net, cfg, params, obs = network
+    start = jnp.zeros((9, 3), bool)
+    carry = networks.initial_carry(cfg, (3,))
+    mean, log_std, value = ppo.sequence_forward(net, params, carry, obs, start)
+    action = mean + 0.3
+    batch = ppo.Transition(obs=obs, start=start, action=action, log_prob=networks.gaussian_log_prob(action, mean, log_std),
+                           value=value, reward=jnp.zeros((9, 3)), done=start)
+    adv = jax.random.normal(jax.random.PRNGKey(3), (9, 3))
+    targets = value + 2.0
+    hp = ppo.PPOHyper.from_config(PPOConfig())
+    total, parts = ppo.ppo_loss(net, params, carry, batch, adv, targets, PPOConfig(), hp)
+    assert float(parts["approx_kl"]) == pytest.approx(0.0, abs=1e-6)
+    assert float(parts["clip_fraction"]) == 0.0
+    assert float(parts["policy_loss"]) == pytest.approx(0.0, abs=1e-5)
+    assert float(parts["value_loss"]) == pytest.approx(0.5 * 4.0, rel=1e-5)
+    want_entropy = float(np.sum(np.asarray(log_std) + 0.5 * np.log(2 * np.pi * np.e)))
+    assert float(parts["entropy"]) == pytest.approx(want_entropy, rel=1e-5)
+    assert float(total) == pytest.approx(0.22 * 2.0 - 0.005 * want_entropy, rel=1e-4)
+
+
+def test_gaussian_log_prob_matches_the_formula():
+    x, mean, log_std = jnp.array([0.3, -1.0]), jnp.array([0.0, 0.5]), jnp.array([-0.5, 0.2])
+    std = np.exp(np.asarray(log_std))
+    want = np.sum(-0.5 * ((np.asarray(x) - np.asarray(mean)) / std) ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi))
+    assert float(networks.gaussian_log_prob(x, mean, log_std)) == pytest.approx(want, rel=1e-6)
+
+
+def test_to_command_spans_the_action_limits():
+    low, high = jnp.array([0.0, -2.0]), jnp.array([1.0, 2.0])
+    np.testing.assert_allclose(networks.to_command(jnp.array([-1.0, 1.0]), low, high), [0.0, 2.0])
+    np.testing.assert_allclose(networks.to_command(jnp.array([0.0, 0.0]), low, high), [0.5, 0.0])
+
+
+# ------------------------------------------------------------------------------------------ curriculum
+def _decide(state, stage, episodes, successes, **cfg):
+    params = curriculum.CurriculumParams.from_config(CurriculumConfig(min_episodes=100, **cfg))
+    return curriculum.decide(state, jnp.int32(stage), jnp.int32(episodes), jnp.int32(successes), params)
+
+
+def test_curriculum_waits_for_enough_episodes_then_decides_at_the_threshold():
+    state, stage = _decide(curriculum.initial_state(), 1, 60, 60)
+    assert int(stage) == 1 and int(state.episodes) == 60  # 60 < 100 episodes: no decision yet
+    state, stage = _decide(state, 1, 40, 20)  # 80 of 100 = 0.8: advance, counts restart
+    assert int(stage) == 2 and int(state.episodes) == 0 and int(state.successes) == 0
+    state, stage = _decide(state, 2, 100, 79)  # 0.79: stay, counts restart
+    assert int(stage) == 2 and int(state.episodes) == 0
+    _, stage = _decide(curriculum.initial_state(), 7, 500, 500)
+    assert int(stage) == 7  # no stage after the last
+
+
+def test_curriculum_steps_back_only_when_enabled():
+    _, stage = _decide(curriculum.initial_state(), 3, 100, 60)
+    assert int(stage) == 3
+    _, stage = _decide(curriculum.initial_state(), 3, 100, 60, step_back=True)
+    assert int(stage) == 2
+    _, stage = _decide(curriculum.initial_state(), 3, 100, 61, step_back=True)
+    assert int(stage) == 3
+    _, stage = _decide(curriculum.initial_state(), 1, 100, 0, step_back=True)
+    assert int(stage) == 1
+
+
+def test_dense_and_conv_scan_encoders_compute_the_same_function():
+    """The grouped-dense encoder is a non-overlapping convolution: with the conv kernels copied into
+    the dense weights, both give the same features."""
+    scan = jax.random.uniform(jax.random.PRNGKey(0), (5, 36))
+    dense = networks.ScanEncoder((4, 3), (4, 8), 8, "dense")
+    conv = networks.ScanEncoder((4, 3), (4, 8), 8, "conv")
+    pc = conv.init(jax.random.PRNGKey(1), scan)
+    pd = jax.tree_util.tree_map(lambda x: x, pc)
+    for i in range(2):  # Conv kernel [k, c_in, c_out] == Dense kernel [k * c_in, c_out] (row-major groups)
+        k = pc["params"][f"conv{i}"]["kernel"]
+        pd["params"][f"conv{i}"]["kernel"] = k.reshape(-1, k.shape[-1])
+    np.testing.assert_allclose(dense.apply(pd, scan), conv.apply(pc, scan), atol=1e-5)

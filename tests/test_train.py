@@ -1,0 +1,231 @@
+"""The trainer end to end: stage switch and pool refresh in jit, the CLI, resume, devices, bad input."""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from holonav_jax import cli, train, trainer
+from holonav_jax.train_config import TrainConfig, validate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# A tiny run: 16 environments x 16 steps per update, 2 updates per chunk, a small pool.
+TINY = ["agent=1", "num_envs=16", "ppo.rollout_steps=16", "ppo.num_minibatches=2", "updates_per_chunk=2",
+        "env.pool_size=8", "env.episode_steps=64", "curriculum.refresh_levels=1", "curriculum.min_episodes=50",
+        "progress=log"]
+
+
+@pytest.fixture(autouse=True)
+def _keep_xla_flags(monkeypatch):
+    """train.main sets XLA_FLAGS for the CPU cores; keep that from leaking into other tests."""
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+
+
+@pytest.fixture(scope="session")
+def compile_cache(tmp_path_factory):
+    """A persistent XLA cache shared by the CLI subprocesses (the same program compiles once)."""
+    return str(tmp_path_factory.mktemp("jax_cache"))
+
+
+def run_cli(args, cache, devices=1, cwd=None):
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
+               JAX_COMPILATION_CACHE_DIR=cache, JAX_PLATFORMS="cpu")
+    return subprocess.run([sys.executable, "-m", "holonav_jax.train", *args], cwd=cwd or ROOT, env=env,
+                          capture_output=True, text=True, timeout=900)
+
+
+def read_metrics(run_dir: Path) -> list[dict]:
+    with (run_dir / "metrics.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def _without_timing(rows):
+    return [{k: v for k, v in r.items() if k != "steps_per_s"} for r in rows]
+
+
+# ------------------------------------------------------------------------------------------ in-process
+@pytest.fixture(scope="module")
+def tiny_program():
+    cfg = validate(cli.parse(TrainConfig, TINY).with_env_resolved(), jax.device_count())
+    prog = trainer.make_program(cfg)
+    init = trainer.make_init(prog)
+    state = init(jax.vmap(jax.random.PRNGKey)(np.arange(1)))
+    return prog, state, trainer.make_chunk(prog, state)
+
+
+def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_program):
+    prog, state, chunk = tiny_program
+    # Forced success: a goal radius larger than the map ends every episode at the goal on its first step.
+    robot = state.env_params.robot._replace(goal_radius=jnp.full_like(state.env_params.robot.goal_radius, 50.0))
+    forced = state._replace(env_params=state.env_params._replace(robot=robot))
+    new, metrics = chunk(forced)
+    assert np.asarray(metrics["successes"])[0, 0] == np.asarray(metrics["episodes"])[0, 0] >= 50
+    np.testing.assert_array_equal(np.asarray(metrics["stage"])[0], [1, 2])
+    np.testing.assert_array_equal(np.asarray(metrics["next_stage"])[0], [2, 3])
+    assert int(new.env_params.stage[0]) == 3
+    assert np.all(np.asarray(new.env_params.pool.levels.stage) == 3)  # the whole pool was rebuilt
+    assert np.all(np.asarray(new.rollout.start))  # every episode restarted on the new levels
+    assert np.all(np.asarray(new.rollout.env_state.step) == 0)
+
+
+def test_without_success_the_stage_stays_and_the_pool_refreshes_round_robin(tiny_program):
+    prog, state, chunk = tiny_program
+    new, metrics = chunk(state)
+    assert np.all(np.asarray(metrics["next_stage"]) == 1)
+    refresh = prog.cfg.curriculum.refresh_levels
+    assert int(new.env_params.pool.cursor[0]) == 2 * refresh  # two updates
+    old_goal, new_goal = np.asarray(state.env_params.pool.levels.goal[0]), np.asarray(new.env_params.pool.levels.goal[0])
+    assert not np.allclose(old_goal[: 2 * refresh], new_goal[: 2 * refresh])  # slots 0, 1 are fresh levels
+    np.testing.assert_array_equal(old_goal[2 * refresh:], new_goal[2 * refresh:])  # the rest untouched
+    # Resets never draw the slots next in line for a refresh.
+    reserve = prog.cfg.pool_reserve()
+    cursor = int(new.env_params.pool.cursor[0])
+    reserved = {(cursor + i) % prog.cfg.env.pool_size for i in range(reserve)}
+    started = np.asarray(new.rollout.start[0])
+    assert not reserved & set(np.asarray(new.rollout.env_state.level_id[0])[started].tolist())
+
+
+def test_pool_reserve_must_fit_the_pool():
+    with pytest.raises(ValueError, match="curriculum.refresh_levels"):
+        validate(cli.parse(TrainConfig, ["curriculum.refresh_levels=4", "env.pool_size=16"]).with_env_resolved())
+
+
+# ------------------------------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("args, key", [
+    (["bogus=1"], "bogus"),
+    (["num_envs=many"], "num_envs"),
+    (["agent=7"], "agent"),
+    (["num_envs=10", "ppo.num_minibatches=4"], "ppo.num_minibatches"),
+    (["ppo.learning_rate=-1"], "ppo.learning_rate"),
+    (["network.scan_groups=[7,3]"], "network.scan_groups"),
+    (["preset=tpu"], "preset"),
+    (["agent"], "agent"),
+])
+def test_bad_cli_input_exits_2_naming_the_key(args, key, tmp_path, capsys):
+    assert train.main([*args, f"runs_dir={tmp_path}"]) == 2
+    err = capsys.readouterr().err
+    assert key in err
+    assert not any(tmp_path.iterdir())  # nothing was written
+
+
+def test_help_lists_every_key_with_its_default(capsys):
+    assert train.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for key in ("agent", "num_envs", "ppo.clip_epsilon", "curriculum.advance_success", "env.laser.num_beams"):
+        assert key in out
+    assert "0.22" in out  # the clip default
+
+
+def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
+    assert train.main([f"resume={tmp_path / 'nothing'}"]) == 2
+    assert "not a run folder" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------------ CLI end to end
+@pytest.fixture(scope="module")
+def cli_runs(tmp_path_factory, compile_cache):
+    """A straight 2-chunk run, a 1-chunk run resumed to 2 chunks, and the straight run on 2 devices with
+    a second seed beside it."""
+    root = tmp_path_factory.mktemp("runs")
+    base = [*TINY, f"runs_dir={root}"]
+    straight = run_cli([*base, "name=straight", "total_steps=1024"], compile_cache)
+    half = run_cli([*base, "name=half", "total_steps=512"], compile_cache)
+    resumed = run_cli([f"resume={root / 'half'}", "total_steps=1024"], compile_cache)
+    two = run_cli([*base, "name=two_devices", "total_steps=1024", "num_seeds=2"], compile_cache, devices=2)
+    return root, {"straight": straight, "half": half, "resumed": resumed, "two_devices": two}
+
+
+def test_cli_writes_config_metrics_checkpoints(cli_runs):
+    root, procs = cli_runs
+    for name in ("straight", "half", "two_devices"):
+        assert procs[name].returncode == 0, procs[name].stderr[-3000:]
+    run = root / "straight"
+    assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).num_envs == 16
+    rows = read_metrics(run)
+    assert [int(r["update"]) for r in rows] == [1, 2, 3, 4]
+    assert [int(r["env_steps"]) for r in rows] == [256, 512, 768, 1024]
+    assert set(train.METRIC_COLUMNS) == set(rows[0])
+    for r in rows:
+        assert 0.0 <= float(r["success_rate"] or 0) <= 1.0 and np.isfinite(float(r["loss"]))
+    assert (run / "checkpoints" / "4").is_dir()
+    assert (run / "stage_history.csv").is_file()
+
+
+def test_resumed_run_matches_the_uninterrupted_one_bit_for_bit(cli_runs):
+    root, procs = cli_runs
+    assert procs["resumed"].returncode == 0, procs["resumed"].stderr[-3000:]
+    assert "resumed" in procs["resumed"].stdout
+    assert _without_timing(read_metrics(root / "half")) == _without_timing(read_metrics(root / "straight"))
+
+
+def test_two_devices_and_a_second_seed_give_the_same_result_as_one(cli_runs):
+    """Seed 0 of a 2-seed run on 2 devices equals the 1-seed run on 1 device: the same per-environment
+    random streams and (strided) minibatches however the environments are split, seeds independent;
+    only the order of floating-point sums differs. Seed 1 is a different run."""
+    root, _ = cli_runs
+    one, both = read_metrics(root / "straight"), read_metrics(root / "two_devices")
+    two = [r for r in both if r["seed"] == "0"]
+    other = [r for r in both if r["seed"] == "1"]
+    assert len(other) == len(two) == len(one)
+    assert [r["mean_return"] for r in other] != [r["mean_return"] for r in two]
+    for a, b in zip(one, two, strict=True):
+        for key in ("episodes", "stage"):
+            assert a[key] == b[key]
+        for key in ("success_rate", "collision_rate", "mean_return", "loss", "entropy", "reward_approach"):
+            x, y = float(a[key] or "nan"), float(b[key] or "nan")
+            assert (np.isnan(x) and np.isnan(y)) or abs(x - y) <= 1e-3 * max(1.0, abs(x)), (key, x, y)
+
+
+def test_existing_run_folder_is_not_overwritten(cli_runs, capsys):
+    root, _ = cli_runs
+    before = (root / "straight" / "metrics.csv").read_bytes()
+    assert train.main([*TINY, f"runs_dir={root}", "name=straight"]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert (root / "straight" / "metrics.csv").read_bytes() == before
+
+
+def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_overwritten(cli_runs, tmp_path, compile_cache):
+    root, _ = cli_runs
+    run = tmp_path / "broken"
+    shutil.copytree(root / "straight", run)
+    for f in (run / "checkpoints" / "4").rglob("*"):
+        if f.is_file() and f.name != "_CHECKPOINT_METADATA" and f.name != "commit_success.txt":
+            f.write_bytes(b"garbage")
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    proc = run_cli([f"resume={run}", "total_steps=2048"], compile_cache)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "cannot be restored" in proc.stderr
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+
+
+def test_non_finite_training_stops_without_saving(tmp_path, compile_cache):
+    proc = run_cli([*TINY, f"runs_dir={tmp_path}", "name=nan", "total_steps=512", "ppo.learning_rate=1e30"],
+                   compile_cache)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "non-finite" in proc.stderr
+    assert not list((tmp_path / "nan" / "checkpoints").glob("[0-9]*"))
+
+
+def test_plots_draw_the_training_figures(cli_runs, tmp_path):
+    from holonav_jax import plots
+    root, _ = cli_runs
+    assert plots.main([str(root / "straight"), str(root / "two_devices"), "--out", str(tmp_path)]) == 0
+    for name in ("training_success.png", "reward_terms.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert plots.main([str(tmp_path / "missing"), "--out", str(tmp_path)]) == 2
+
+
+def test_smoothed_success_weights_updates_by_their_episodes():
+    from holonav_jax import plots
+    cols = {"episodes": np.array([10.0, 30.0, 0.0]), "success_rate": np.array([1.0, 0.0, np.nan])}
+    np.testing.assert_allclose(plots.smoothed_success(cols, 2), [1.0, 10 / 40, 0.0])

@@ -1,0 +1,128 @@
+"""Navigation metrics of recorded episodes (jittable and vmappable: one episode per call, padded).
+
+An episode is given as fixed-length arrays with a `valid` mask (steps 0..n-1 of the episode are True):
+positions f32[T, 2] (m), speeds f32[T] (m/s), the collision flag, and the clearance of every step (m from
+the robot's centre to the nearest obstacle, as the environment computes it for the safe-distance term).
+
+Definitions (reference/baselines-metrics.md):
+- collisions: rising edges free -> contact (a contact held over several steps counts once);
+- path length: sum of |p_{t+1} - p_t| over the episode;
+- time to goal: steps x dt, successful episodes only (NaN otherwise);
+- SPL (Anderson et al. 2018): success x geodesic / max(path length, geodesic);
+- jerk: the true third derivative of position along the path, i.e. the second difference of the speed
+  divided by dt^2 (arena-evaluation forgets the division), mean of its absolute value, m/s^3;
+- curvature: Menger curvature 4 * area / (product of the sides) of consecutive position triples, mean
+  over triples whose sides are all longer than `min_segment` (a robot standing still has no curvature);
+- minimum clearance over the episode.
+
+`summarize` gives the mean and a 95 % interval over episodes (Wilson for rates, normal otherwise).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+_Z95 = 1.959964  # two-sided 95 % normal quantile
+
+
+class Episode(NamedTuple):
+    positions: jax.Array  # f32[T, 2] m
+    speeds: jax.Array  # f32[T] m/s
+    collided: jax.Array  # bool[T] in contact at this step
+    clearance: jax.Array  # f32[T] m to the nearest obstacle
+    valid: jax.Array  # bool[T] step belongs to the episode
+    success: jax.Array  # bool reached the goal within the limits
+    geodesic: jax.Array  # f32 m shortest start-goal path (for SPL)
+
+
+def collision_events(collided: jax.Array, valid: jax.Array) -> jax.Array:
+    """int32 number of rising edges free -> contact (contact at the first step counts as one)."""
+    c = collided & valid
+    previous = jnp.concatenate([jnp.zeros(1, bool), c[:-1]])
+    return jnp.sum(c & ~previous).astype(jnp.int32)
+
+
+def path_length(positions: jax.Array, valid: jax.Array) -> jax.Array:
+    """f32 metres driven over the valid steps."""
+    seg = jnp.linalg.norm(jnp.diff(positions, axis=0), axis=-1)
+    return jnp.sum(jnp.where(valid[1:] & valid[:-1], seg, 0.0))
+
+
+def spl(success: jax.Array, geodesic: jax.Array, length: jax.Array) -> jax.Array:
+    """Success weighted by path length: success * geodesic / max(length, geodesic)."""
+    return jnp.where(success, geodesic / jnp.maximum(jnp.maximum(length, geodesic), 1e-9), 0.0)
+
+
+def mean_abs_jerk(speeds: jax.Array, valid: jax.Array, dt: float) -> jax.Array:
+    """f32 m/s^3: mean |second difference of speed| / dt^2 over the valid triples (NaN if none)."""
+    d2 = (speeds[2:] - 2.0 * speeds[1:-1] + speeds[:-2]) / dt**2
+    ok = valid[2:] & valid[1:-1] & valid[:-2]
+    return jnp.sum(jnp.where(ok, jnp.abs(d2), 0.0)) / jnp.where(jnp.any(ok), jnp.sum(ok), jnp.nan)
+
+
+def mean_curvature(positions: jax.Array, valid: jax.Array, min_segment: float = 1e-3) -> jax.Array:
+    """f32 1/m: mean Menger curvature of consecutive position triples with sides > `min_segment`."""
+    p0, p1, p2 = positions[:-2], positions[1:-1], positions[2:]
+    a = jnp.linalg.norm(p1 - p0, axis=-1)
+    b = jnp.linalg.norm(p2 - p1, axis=-1)
+    c = jnp.linalg.norm(p2 - p0, axis=-1)
+    cross = (p1[:, 0] - p0[:, 0]) * (p2[:, 1] - p0[:, 1]) - (p1[:, 1] - p0[:, 1]) * (p2[:, 0] - p0[:, 0])
+    ok = valid[2:] & valid[1:-1] & valid[:-2] & (a > min_segment) & (b > min_segment) & (c > min_segment)
+    kappa = 2.0 * jnp.abs(cross) / jnp.where(ok, a * b * c, 1.0)  # 4 * area = 2 * |cross|
+    return jnp.sum(jnp.where(ok, kappa, 0.0)) / jnp.where(jnp.any(ok), jnp.sum(ok), jnp.nan)
+
+
+def episode_metrics(ep: Episode, dt: float) -> dict[str, jax.Array]:
+    """Every metric of one episode (scalars; NaN where undefined)."""
+    steps = jnp.sum(ep.valid)
+    length = path_length(ep.positions, ep.valid)
+    return {
+        "success": ep.success.astype(jnp.float32),
+        "collisions": collision_events(ep.collided, ep.valid).astype(jnp.float32),
+        "path_length": length,
+        "time_to_goal": jnp.where(ep.success, steps * dt, jnp.nan),
+        "spl": spl(ep.success, ep.geodesic, length),
+        "mean_abs_jerk": mean_abs_jerk(ep.speeds, ep.valid, dt),
+        "mean_curvature": mean_curvature(ep.positions, ep.valid),
+        "min_clearance": jnp.min(jnp.where(ep.valid, ep.clearance, jnp.inf)),
+    }
+
+
+# ------------------------------------------------------------------------------------------ over episodes
+class Summary(NamedTuple):
+    mean: float
+    low: float  # 95 % interval
+    high: float
+    count: int  # episodes with a defined value
+
+
+def wilson_interval(successes: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of a rate."""
+    if n == 0:
+        return math.nan, math.nan
+    p = successes / n
+    denom = 1 + _Z95**2 / n
+    centre = (p + _Z95**2 / (2 * n)) / denom
+    half = _Z95 * math.sqrt(p * (1 - p) / n + _Z95**2 / (4 * n * n)) / denom
+    return centre - half, centre + half
+
+
+def summarize(values: np.ndarray, rate: bool = False) -> Summary:
+    """Mean and 95 % interval over episodes, ignoring NaN (Wilson for 0/1 rates, normal otherwise)."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    n = len(v)
+    if n == 0:
+        return Summary(math.nan, math.nan, math.nan, 0)
+    mean = float(v.mean())
+    if rate:
+        low, high = wilson_interval(int(round(v.sum())), n)
+    else:
+        half = _Z95 * float(v.std(ddof=1)) / math.sqrt(n) if n > 1 else math.nan
+        low, high = mean - half, mean + half
+    return Summary(mean, low, high, n)

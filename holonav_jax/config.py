@@ -60,6 +60,7 @@ class MapConfig:
     num_spawn_points: int = 64  # free points per level where the crowd spawns and takes targets, static
     spawn_clearance: float = 0.5  # m, clearance of those points (> largest crowd radius), chosen
     max_generation_attempts: int = 16  # re-draws of a level whose start and goal cannot be joined
+    num_clusters: int = 4  # obstacle clusters when a stage's cluster_spread > 0, static
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,6 +126,7 @@ class StageTable:
     dynamic_speed_max: tuple[float, ...] = (0.6,) * NUM_STAGES  # m/s, DESIGN (training)
     goal_distance_min: tuple[float, ...] = (2.0, 3.0, 4.0, 4.0, 4.0, 4.0, 4.0)  # m straight line, chosen
     goal_distance_max: tuple[float, ...] = (7.0, 11.0, 15.0, 15.0, 15.0, 15.0, 15.0)  # m, chosen
+    cluster_spread: tuple[float, ...] = (0.0,) * NUM_STAGES  # m; > 0 groups static obstacles (evaluation scenarios)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -8,7 +8,9 @@ One step (DESIGN.md): clip the action -> unicycle for dt -> crowd moves -> colli
 grid and crowd) -> goal check -> laser -> reward terms -> observation -> auto-reset of a finished
 episode from the level pool. `info["final_observation"]` is the observation before the auto-reset
 (bootstrap a truncated episode from it); `info` also holds the outcome flags and every reward term.
-A collision and reaching the goal in the same step count as a collision.
+A collision and reaching the goal in the same step count as a collision. With `params.eval_mode` (evaluation)
+a collision does not end the episode: the colliding move is refused, the robot stops, and
+`state.collisions` counts contact events (rising edges); the episode ends at the goal or the time limit.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ class EnvParams(NamedTuple):
     subgoal_lookahead: jax.Array  # f32 metres along the plan
     replan_distance: jax.Array  # f32 metres from the plan beyond which it is re-traced from the robot
     pool_reserve: jax.Array  # int32 pool slots next in line for `refresh_pool` that resets skip (see reset)
+    eval_mode: jax.Array  # bool: a collision stops the robot (the move is refused) instead of ending the episode
     pool: LevelPool  # the levels resets draw from
 
 
@@ -64,6 +67,8 @@ class EnvState(NamedTuple):
     plan_distance: jax.Array  # f32 metres to that point (previous distance for the plan-approach reward)
     episode_return: jax.Array  # f32 sum of rewards so far
     path_length: jax.Array  # f32 metres driven so far
+    collisions: jax.Array  # int32 collision events so far (rising edges: contact held over steps counts once)
+    in_collision: jax.Array  # bool: the last step collided
 
 
 class Box(NamedTuple):
@@ -108,7 +113,7 @@ class NavEnv:
                          robot=limits, max_steps=jnp.int32(cfg.episode_steps),
                          subgoal_lookahead=jnp.float32(cfg.plan.subgoal_lookahead),
                          replan_distance=jnp.float32(cfg.plan.replan_distance), pool_reserve=jnp.int32(0),
-                         pool=pool)
+                         eval_mode=jnp.asarray(False), pool=pool)
 
     def observation_space(self, params: EnvParams) -> Box:
         cfg = self.config
@@ -235,13 +240,18 @@ class NavEnv:
     def _reset_from_pool(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         cfg = self.config
         k_level, k_crowd = jax.random.split(key)
-        levels = params.pool.levels
         pool = params.pool
         level_id = (pool.cursor + params.pool_reserve
                     + hashrng.randint(hashrng.seed(k_level), 0, cfg.pool_size - params.pool_reserve)) % cfg.pool_size
+        return self.reset_on_level(k_crowd, params, level_id)
+
+    def reset_on_level(self, key: jax.Array, params: EnvParams, level_id: jax.Array) -> tuple[jax.Array, EnvState]:
+        """Start an episode on pool level `level_id` (fixed scenarios); `key` spawns the crowd."""
+        cfg = self.config
+        levels = params.pool.levels
         start, goal = levels.start[level_id], levels.goal[level_id]
         row = level_pool.stage_row(params.stages, levels.stage[level_id])
-        crowd = crowd_lib.spawn(k_crowd, cfg.crowd, levels.spawn_points[level_id], row.dynamic,
+        crowd = crowd_lib.spawn(key, cfg.crowd, levels.spawn_points[level_id], row.dynamic,
                                 row.dynamic_speed_min, row.dynamic_speed_max)
         dx, dy = lidar.beam_directions(start[2], cfg.laser.num_beams)
         scan = jnp.minimum(levels.start_scan[level_id], lidar.circle_ranges(start[0], start[1], dx, dy, crowd.circles()))
@@ -250,7 +260,8 @@ class NavEnv:
         state = EnvState(pose=start, velocity=jnp.zeros(2), crowd=crowd, level_id=level_id, step=jnp.int32(0),
                          goal_distance=jnp.hypot(goal[0] - start[0], goal[1] - start[1]), plan=plan,
                          plan_index=jnp.int32(0), plan_distance=self._track_plan(plan, start, 0)[1],
-                         episode_return=jnp.float32(0.0), path_length=jnp.float32(0.0))
+                         episode_return=jnp.float32(0.0), path_length=jnp.float32(0.0),
+                         collisions=jnp.int32(0), in_collision=jnp.asarray(False))
         _, _, plan_field_at = self._lookups(params, level_id)
         return self._observe(params, level_id, scan, start, plan, state.plan_index, plan_field_at), state
 
@@ -270,9 +281,13 @@ class NavEnv:
         static_clear = self._static_clearance(params, lid, pose[:2])
         crowd_clear = robot.crowd_clearance(pose[:2], circles)
         collision = (static_clear < cfg.robot.radius) | (crowd_clear < cfg.robot.radius)
+        # Evaluation mode: the bumper refuses a colliding move and the episode goes on.
+        stopped = params.eval_mode & collision
+        pose = jnp.where(stopped, state.pose, pose)
+        command = jnp.where(stopped, 0.0, command)
         goal = levels.goal[lid]
         goal_distance = jnp.hypot(goal[0] - pose[0], goal[1] - pose[1])
-        success = (goal_distance < params.robot.goal_radius) & ~collision
+        success = (goal_distance < params.robot.goal_radius) & (~collision | params.eval_mode)
 
         scan, laser_iters = lidar.cast(laser_lookup, (cfg.map.size, cfg.map.size), res, pose, cfg.laser.num_beams,
                                        cfg.laser.max_range, cfg.laser.max_march_iters, circles)
@@ -286,13 +301,14 @@ class NavEnv:
                                      command, state.velocity[1])
         reward = sum(terms.values())
         step = state.step + 1
-        terminated = success | collision
+        terminated = success | (collision & ~params.eval_mode)
         truncated = (step >= params.max_steps) & ~terminated
         next_state = EnvState(pose=pose, velocity=command, crowd=crowd, level_id=lid, step=step,
                               goal_distance=goal_distance, plan=plan, plan_index=plan_index,
                               plan_distance=plan_distance,
                               episode_return=state.episode_return + reward,
-                              path_length=state.path_length + jnp.hypot(pose[0] - state.pose[0], pose[1] - state.pose[1]))
+                              path_length=state.path_length + jnp.hypot(pose[0] - state.pose[0], pose[1] - state.pose[1]),
+                              collisions=state.collisions + (collision & ~state.in_collision), in_collision=collision)
         info = {
             "success": success,
             "collision": collision,
@@ -302,6 +318,8 @@ class NavEnv:
             "episode_length": step,
             "laser_iterations": laser_iters,
             "replanned": replanned,
+            "clearance": jnp.minimum(static_clear, crowd_clear),  # m from the robot centre, at the attempted pose
+            "collisions": next_state.collisions,
         }
         return obs, next_state, reward, terminated, truncated, info
 

@@ -29,6 +29,7 @@ class StageRow(NamedTuple):
     dynamic_speed_max: jax.Array  # f32 m/s
     goal_distance_min: jax.Array  # f32 m, straight-line start-goal distance
     goal_distance_max: jax.Array  # f32 m
+    cluster_spread: jax.Array  # f32 m: 0 = obstacles uniform over the map, > 0 = around map.num_clusters centres
 
 
 class Grids(NamedTuple):
@@ -51,13 +52,21 @@ def _area_mask(cfg: MapConfig, side_cells: jax.Array) -> jax.Array:
     return ~(inside[:, None] & inside[None, :])
 
 
-def _static_obstacles(key: jax.Array, cfg: MapConfig, side_m: jax.Array, count: jax.Array) -> jax.Array:
-    """bool[max_static, H, W]: slot i rasterised if i < count (circles and axis-aligned boxes)."""
+def _static_obstacles(key: jax.Array, cfg: MapConfig, side_m: jax.Array, count: jax.Array,
+                      cluster_spread: jax.Array | float = 0.0) -> jax.Array:
+    """bool[max_static, H, W]: slot i rasterised if i < count (circles and axis-aligned boxes).
+
+    With `cluster_spread` > 0 (m), obstacle i sits around cluster centre i mod `cfg.num_clusters`
+    (normal offsets of that standard deviation) instead of uniformly over the map."""
     k_kind, k_rad, k_pos = jax.random.split(key, 3)
+    k_cluster, k_offset = jax.random.split(jax.random.fold_in(key, 1), 2)  # uniform maps keep their streams
     n = cfg.max_static
     is_box = jax.random.uniform(k_kind, (n,)) < cfg.box_fraction
     half = jax.random.uniform(k_rad, (n, 2), minval=cfg.obstacle_radius_min, maxval=cfg.obstacle_radius_max)
-    centre = jax.random.uniform(k_pos, (n, 2), minval=0.0, maxval=1.0) * side_m
+    uniform = jax.random.uniform(k_pos, (n, 2), minval=0.0, maxval=1.0) * side_m
+    centres = jax.random.uniform(k_cluster, (cfg.num_clusters, 2), minval=0.2, maxval=0.8) * side_m
+    clustered = centres[jnp.arange(n) % cfg.num_clusters] + cluster_spread * jax.random.normal(k_offset, (n, 2))
+    centre = jnp.where(cluster_spread > 0, jnp.clip(clustered, 0.0, side_m), uniform)
     x, y = cell_centres(cfg.size, cfg.resolution)
     dx = jnp.abs(x[None] - centre[:, 0, None, None])
     dy = jnp.abs(y[None] - centre[:, 1, None, None])
@@ -140,8 +149,9 @@ def generate_grids(key: jax.Array, cfg: MapConfig, stage: StageRow) -> Grids:
     extent_x = jnp.where(kind == MIXED, 0.5 * side_m, side_m)
     walls = _walls(k_walls, cfg, side_m, extent_x, closing_wall=kind == MIXED)
     walls = walls & ((kind == INDOOR) | (kind == MIXED))
-    known_obs = jnp.any(_static_obstacles(k_known, cfg, side_m, stage.known_static), axis=0)
-    unknown_obs = jnp.any(_static_obstacles(k_unknown, cfg, side_m, stage.unknown_static), axis=0)
+    known_obs = jnp.any(_static_obstacles(k_known, cfg, side_m, stage.known_static, stage.cluster_spread), axis=0)
+    unknown_obs = jnp.any(_static_obstacles(k_unknown, cfg, side_m, stage.unknown_static, stage.cluster_spread),
+                          axis=0)
     known = border | walls | known_obs
     return Grids(known=known, occupied=known | unknown_obs)
 

@@ -245,3 +245,36 @@ def test_refresh_replaces_round_robin_and_rebuild_switches_stage(env7):
     rebuilt = jax.jit(lambda k, p, s: env_lib.rebuild_pool(env, k, p, s))(jax.random.PRNGKey(1), params, jnp.int32(3))
     assert int(rebuilt.stage) == 3 and (np.asarray(rebuilt.pool.levels.stage) == 3).all()
     assert bool(rebuilt.pool.levels.valid.all())
+
+
+def test_evaluation_mode_counts_collision_events_and_goes_on(env7):
+    """Driving into a wall: training ends the episode; evaluation refuses the move, counts one event
+    for a contact held over several steps, and a second after backing off and hitting again."""
+    env, params = env7
+    _, state = env.reset(jax.random.PRNGKey(2), params)
+    levels = params.pool.levels
+    lid = int(state.level_id)
+    # Put the robot 0.36 m in front of the map's left border wall (x = 0.1 m), facing it, in a row with
+    # nothing else within a metre.
+    occ = np.asarray(levels.occupied[lid])
+    row = next(r for r in range(10, 190) if not occ[r - 10:r + 11, 1:15].any())
+    y = (row + 0.5) * 0.1
+    state = state._replace(pose=jnp.array([0.1 + 0.3 + 0.06, y, np.pi]), crowd=state.crowd._replace(
+        active=jnp.zeros_like(state.crowd.active)))
+    step = jax.jit(env.step_env)
+    forward = jnp.array([1.0, 0.0])
+    _, _, _, terminated, _, info = step(jax.random.PRNGKey(0), state, forward, params)
+    assert bool(info["collision"]) and bool(terminated)  # training mode: the episode ends
+
+    eval_params = params._replace(eval_mode=jnp.asarray(True))
+    s = state
+    flags = []
+    for k, action in enumerate([forward, forward, forward, jnp.array([0.0, 0.0]), forward]):
+        _, s2, _, terminated, _, info = step(jax.random.PRNGKey(k), s, action, eval_params)
+        assert not bool(terminated)
+        if bool(info["collision"]):
+            np.testing.assert_allclose(s2.pose, s.pose)  # the move was refused
+        flags.append(bool(info["collision"]))
+        s = s2
+    assert flags == [True, True, True, False, True]
+    assert int(s.collisions) == 2

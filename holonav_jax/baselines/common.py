@@ -1,0 +1,87 @@
+"""What the classic planners see, and helpers they share.
+
+`LocalView` is one environment's view at one step: the scan's hit points in the world frame (the local
+obstacle layer), a lookup of the known map's distance field, the global plan window ahead of the robot
+and the local goal on it. `obstacle_distance` gives the clearance of any set of points against both.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from holonav_jax import lidar, maps, planner
+from holonav_jax.env import EnvParams, EnvState, NavEnv
+
+PLAN_WINDOW = 64  # plan points ahead of the closest one that path costs look at (6.4 m at one per cell)
+
+
+class Context(NamedTuple):
+    """Per-scenario data a classic planner may use: the known maps' distance fields."""
+
+    known_distance: jax.Array  # f32[P, H, W] m from each cell centre to the nearest *known* obstacle
+
+
+def prepare(env: NavEnv, params: EnvParams) -> Context:
+    """Once per scenario: the distance transform of every level's known grid."""
+    res = env.config.map.resolution
+    return Context(known_distance=jax.lax.map(lambda k: maps.distance_transform(k, res), params.pool.levels.known))
+
+
+class LocalView(NamedTuple):
+    hits: jax.Array  # f32[B, 2] scan end points in the world frame (far away where the beam hit nothing)
+    plan: jax.Array  # f32[PLAN_WINDOW, 2] plan points from the closest one on (padded with the last)
+    local_goal: jax.Array  # f32[2] plan point `lookahead` m ahead (the goal when closer)
+    goal: jax.Array  # f32[2]
+
+
+def local_view(env: NavEnv, params: EnvParams, state: EnvState, scan: jax.Array, lookahead: float) -> LocalView:
+    cfg = env.config
+    pose = state.pose
+    dx, dy = lidar.beam_directions(pose[2], cfg.laser.num_beams)
+    hit = scan < cfg.laser.max_range - 1e-3
+    r = jnp.where(hit, scan, 1e6)  # misses: no obstacle (pushed far away)
+    hits = jnp.stack([pose[0] + r * dx, pose[1] + r * dy], axis=-1)
+    p = state.plan
+    last = jnp.maximum(p.length, 1) - 1
+    idx = jnp.minimum(state.plan_index + jnp.arange(PLAN_WINDOW), last)
+    goal = params.pool.levels.goal[state.level_id]
+    sub = planner.subgoal(p.points, p.length, state.plan_index, lookahead, goal)
+    return LocalView(hits=hits, plan=p.points[idx], local_goal=sub, goal=goal)
+
+
+def obstacle_distance(ctx: Context, env: NavEnv, level_id: jax.Array, view: LocalView, points: jax.Array) -> jax.Array:
+    """f32[...]: metres from each point (..., 2) to the nearest scan hit or known obstacle."""
+    cfg = env.config
+    res, size = cfg.map.resolution, cfg.map.size
+    flat = points.reshape(-1, 2)
+    d_scan = jnp.sqrt(jnp.min(jnp.sum((flat[:, None, :] - view.hits[None]) ** 2, axis=-1), axis=1))
+    r = jnp.floor(flat[:, 1] / res).astype(jnp.int32)
+    c = jnp.floor(flat[:, 0] / res).astype(jnp.int32)
+    inside = (r >= 0) & (r < size) & (c >= 0) & (c < size)
+    field = ctx.known_distance.reshape(-1)
+    d_known = jnp.where(inside, field[level_id * size * size + jnp.clip(r, 0, size - 1) * size
+                                      + jnp.clip(c, 0, size - 1)], 0.0)
+    return jnp.minimum(d_scan, d_known).reshape(points.shape[:-1])
+
+
+def path_distance(view: LocalView, points: jax.Array) -> jax.Array:
+    """f32[...]: metres from each point to the nearest plan point of the window."""
+    return jnp.sqrt(jnp.min(jnp.sum((points[..., None, :] - view.plan) ** 2, axis=-1), axis=-1))
+
+
+def arcs(pose: jax.Array, v: jax.Array, w: jax.Array, times: jax.Array) -> jax.Array:
+    """f32[..., T, 2]: positions after driving constant (v, w) (shape [...]) for each of `times` (s)."""
+    th0 = pose[2]
+    t = times
+    v, w = v[..., None], w[..., None]
+    turning = jnp.abs(w) > 1e-6
+    w_safe = jnp.where(turning, w, 1.0)
+    th = th0 + w * t
+    x = jnp.where(turning, v / w_safe * (jnp.sin(th) - jnp.sin(th0)), v * t * jnp.cos(th0 + 0.5 * w * t))
+    y = jnp.where(turning, -v / w_safe * (jnp.cos(th) - jnp.cos(th0)), v * t * jnp.sin(th0 + 0.5 * w * t))
+    return jnp.stack([pose[0] + x, pose[1] + y], axis=-1)
+
+

@@ -1,0 +1,426 @@
+"""`python -m holonav_jax.evaluate planners=runs/agent1_seed0,runs/agent2_seed0,dwa,mppi scenarios=all episodes=150`
+
+Runs every planner on every scenario (`scenarios.py`) for the same episodes (same maps, starts, goals and
+crowd seeds), vmapped over episodes inside one jitted `lax.scan` per planner and scenario, in evaluation
+mode (a collision stops the robot instead of ending the episode; contact events are counted on their
+rising edge; an episode ends at the goal or the time limit). Success = goal reached within the time
+limit with at most `max_collisions` collisions.
+
+Writes into `out` (default `eval_results/`): `results.csv` (planner, scenario, metric, mean, 95 %
+interval, episodes), `results.md` (one table per scenario, like the paper's), `bars_<metric>.png`, and
+`trajectories_<scenario>.png` (the first episode of every planner on the scenario's first map: robot
+poses with time stamps, obstacle tracks with start and end times).
+
+Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, seed 0, acting with the
+mean action), `dwa` (ROS DWA semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults) and
+`mppi` ("MPPI (MPC)"). Bad input (an unknown planner or scenario, a folder that is not a run) exits with
+status 2 and names it before anything heavy runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from holonav_jax import cli
+from holonav_jax import scenarios as scenarios_lib
+from holonav_jax.cli import UsageError
+
+METRICS = ("success", "collisions", "timeout", "path_length", "time_to_goal", "spl", "mean_abs_jerk",
+           "mean_curvature", "min_clearance")
+RATES = ("success", "timeout")
+UNITS = {"path_length": "m", "time_to_goal": "s", "mean_abs_jerk": "m/s³", "mean_curvature": "1/m",
+         "min_clearance": "m"}
+CLASSIC = ("dwa", "dwa_ros", "mppi")
+LABELS = {"dwa": "DWA", "dwa_ros": "DWA (ROS defaults)", "mppi": "MPPI (MPC)"}
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    planners: str = "dwa,mppi"  # comma-separated: run folders and/or dwa, dwa_ros, mppi
+    scenarios: str = "all"  # comma-separated names (scenarios.SCENARIOS) or all
+    episodes: int = 150  # per planner and scenario (paper)
+    max_steps: int = 600  # time limit in steps of 0.1 s (60 s)
+    max_collisions: int = 0  # a successful episode has at most this many collisions
+    out: str = "eval_results"
+    progress: str = "auto"  # auto, bar or log
+
+
+class Policy(NamedTuple):
+    """A planner as the evaluator drives it; `act` works on one environment (the evaluator vmaps it)."""
+
+    name: str
+    agent: int  # observation layout it needs (classic planners read only the scan part)
+    prepare: Callable  # (env, params) -> context, once per scenario
+    init: Callable  # batch -> per-episode state (leading axis = batch)
+    act: Callable  # (context, state, obs, env_state, env_params) -> (action (v, omega), state)
+
+
+# ------------------------------------------------------------------------------------------ planners
+_CLASSIC_CACHE: dict = {}
+_ENV_CACHE: dict = {}
+
+
+def env_for(agent: int, max_steps: int):
+    """The evaluation environment for `agent`'s observation (one per static shape, cached)."""
+    from holonav_jax.env import NavEnv
+
+    cfg = scenarios_lib.eval_env_config(agent, max_steps)
+    if cfg not in _ENV_CACHE:
+        _ENV_CACHE[cfg] = NavEnv(cfg)
+    return _ENV_CACHE[cfg]
+
+
+def check_planner(name: str) -> None:
+    if name in CLASSIC:
+        return
+    run = Path(name)
+    if not (run / "config.yaml").is_file():
+        raise UsageError(f"planners: {name!r} is neither a classic planner ({', '.join(CLASSIC)}) nor a run "
+                         "folder (no config.yaml)")
+    if not (run / "checkpoints").is_dir():
+        raise UsageError(f"planners: run folder {name!r} has no checkpoints")
+
+
+def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
+    import jax
+    import jax.numpy as jnp
+
+    from holonav_jax.baselines import dwa, mppi
+
+    if name in CLASSIC:
+        env = env_for_agent(2)
+        if (name, env) not in _CLASSIC_CACHE:  # the same object again: its compiled rollout is reused
+            parts = (dwa.make(env, dwa.PRESETS["arena" if name == "dwa" else "ros"]) if name != "mppi"
+                     else mppi.make(env))
+            _CLASSIC_CACHE[(name, env)] = Policy(LABELS[name], 2, *parts)
+        return _CLASSIC_CACHE[(name, env)]
+
+    from holonav_jax import checkpoint, networks, trainer
+    from holonav_jax.train_config import TrainConfig
+
+    run = Path(name)
+    cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    eval_cfg = env_for_agent(cfg.agent).config
+    for section in ("robot", "laser", "plan"):  # what the policy's observation and actions depend on
+        if getattr(cfg.env, section) != getattr(eval_cfg, section):
+            raise UsageError(f"planners: {name} was trained with other env.{section} settings than the "
+                             "evaluation uses (the defaults)")
+    prog = trainer.make_program(cfg)
+    abstract = jax.eval_shape(trainer.make_init(prog), jax.random.split(jax.random.PRNGKey(0), cfg.num_seeds))
+    try:
+        state = checkpoint.Store(run / "checkpoints", cfg.keep_checkpoints).restore_latest(
+            abstract, trainer.state_shardings(prog, abstract))
+    except checkpoint.CheckpointError as err:
+        raise UsageError(f"planners: {name}: {err}") from None
+    net_params = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], state.params)  # seed 0
+    network = prog.network
+    env = env_for_agent(cfg.agent)
+    space = env.action_space(None)
+    low, high = jnp.asarray(space.low), jnp.asarray(space.high)
+
+    def init(batch):
+        return networks.initial_carry(cfg.network, (batch,)), jnp.ones(batch, bool)
+
+    def act(ctx, st, obs, env_state, env_params):
+        carry, start = st
+        carry, mean, _, _ = network.apply(ctx, carry, obs, start)
+        return networks.to_command(mean, low, high), (carry, jnp.zeros_like(start))
+
+    return Policy(f"agent {cfg.agent} ({run.name})", cfg.agent, lambda env, params: net_params, init, act)
+
+
+# ------------------------------------------------------------------------------------------ episodes
+class Record(NamedTuple):
+    """Per step (leading axes [T, E]) of every episode, after the step."""
+
+    position: Any  # f32[T, E, 2]
+    speed: Any  # f32[T, E] executed linear velocity
+    collided: Any  # bool[T, E]
+    clearance: Any  # f32[T, E]
+    valid: Any  # bool[T, E] the step belongs to the episode
+    reached: Any  # bool[T, E] the goal was reached at this step
+    crowd: Any  # f32[T, E, M, 2]
+    crowd_active: Any  # bool[E, M]
+
+
+def run_episodes(env, params, policy: Policy, scenario, episodes: int, max_steps: int):
+    """Roll `episodes` episodes of `scenario` out with `policy`: (start poses [E, 3], Record)."""
+    import jax
+
+    keys = scenarios_lib.episode_keys(scenario, episodes)
+    levels = scenarios_lib.episode_levels(scenario, episodes)
+    ctx = policy.prepare(env, params)
+    start, rec = _rollout_fn(env, policy, episodes, max_steps)(keys, levels, ctx, params)
+    return jax.device_get(start), jax.device_get(rec)
+
+
+@functools.lru_cache(maxsize=32)
+def _rollout_fn(env, policy: Policy, episodes: int, max_steps: int):
+    """The jitted rollout of one planner (compiled once; every scenario reuses it: same shapes)."""
+    import jax
+    import jax.numpy as jnp
+
+    @jax.jit
+    def rollout(keys, levels, ctx, params):
+        obs, state = jax.vmap(env.reset_on_level, in_axes=(0, None, 0))(keys, params, levels)
+        start = state.pose
+        crowd_active = state.crowd.active
+
+        def step(carry, t):
+            obs, state, pst, done = carry
+            action, pst = jax.vmap(policy.act, in_axes=(None, 0, 0, 0, None))(ctx, pst, obs, state, params)
+            step_keys = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
+            obs2, state2, _, terminated, truncated, info = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
+                step_keys, state, action, params)
+            valid = ~done
+            rec = Record(position=state2.pose[:, :2], speed=state2.velocity[:, 0], collided=info["collision"] & valid,
+                         clearance=info["clearance"], valid=valid, reached=info["success"] & valid,
+                         crowd=state2.crowd.position, crowd_active=None)
+            keep = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), old, new)  # noqa: E731
+            state2 = jax.tree_util.tree_map(keep, state2, state)
+            obs2 = keep(obs2, obs)
+            done = done | terminated | (t + 1 >= max_steps)
+            return (obs2, state2, pst, done), rec
+
+        init = (obs, state, policy.init(episodes), jnp.zeros(episodes, bool))
+        _, rec = jax.lax.scan(step, init, jnp.arange(max_steps))
+        return start, rec._replace(crowd_active=crowd_active)
+
+    return rollout
+
+
+def episode_table(start, rec: Record, geodesic, dt: float, max_collisions: int) -> dict[str, np.ndarray]:
+    """Per-episode metrics (numpy arrays [E]) from a rollout."""
+    import jax
+    import jax.numpy as jnp
+
+    from holonav_jax import metrics
+
+    positions = np.concatenate([start[None, :, :2], rec.position], axis=0)  # the start pose first
+    speeds = np.concatenate([np.zeros_like(rec.speed[:1]), rec.speed], axis=0)
+    valid = np.concatenate([np.ones_like(rec.valid[:1]), rec.valid], axis=0)
+    collided = np.concatenate([np.zeros_like(rec.collided[:1]), rec.collided], axis=0)
+    clearance = np.concatenate([rec.clearance[:1], rec.clearance], axis=0)
+    reached = rec.reached.any(axis=0)
+    eps = metrics.Episode(positions=jnp.asarray(positions.swapaxes(0, 1)), speeds=jnp.asarray(speeds.T),
+                          collided=jnp.asarray(collided.T), clearance=jnp.asarray(clearance.T),
+                          valid=jnp.asarray(valid.T), success=jnp.asarray(reached), geodesic=jnp.asarray(geodesic))
+    table = {k: np.asarray(v) for k, v in jax.vmap(lambda e: metrics.episode_metrics(e, dt))(eps).items()}
+    ok = reached & (table["collisions"] <= max_collisions)
+    table["success"] = ok.astype(float)
+    table["timeout"] = (~reached).astype(float)
+    table["time_to_goal"] = np.where(ok, table["time_to_goal"], np.nan)
+    table["spl"] = np.where(ok, table["spl"], 0.0)
+    return table
+
+
+# ------------------------------------------------------------------------------------------ outputs
+def write_results(out: Path, rows: list[dict]) -> None:
+    tmp = out / "results.csv.tmp"
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, ["planner", "scenario", "metric", "mean", "ci_low", "ci_high", "episodes"])
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(out / "results.csv")
+
+
+def markdown(rows: list[dict], planners: list[str], scenario_names: list[str]) -> str:
+    cell = {(r["planner"], r["scenario"], r["metric"]): r for r in rows}
+    lines = []
+    for sc in scenario_names:
+        lines += [f"### {sc}: {scenarios_lib.SCENARIOS[sc].description}", "",
+                  "| planner | " + " | ".join(f"{m} ({UNITS[m]})" if m in UNITS else m for m in METRICS) + " |",
+                  "|---|" + "---|" * len(METRICS)]
+        for p in planners:
+            vals = []
+            for m in METRICS:
+                r = cell[(p, sc, m)]
+                if r["episodes"] == 0 or not np.isfinite(r["mean"]):
+                    vals.append("–")
+                else:
+                    half = (r["ci_high"] - r["ci_low"]) / 2
+                    vals.append(f"{r['mean']:.2f} ± {half:.2f}" if np.isfinite(half) else f"{r['mean']:.2f}")
+            lines.append(f"| {p} | " + " | ".join(vals) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def bar_charts(out: Path, rows: list[dict], planners: list[str], scenario_names: list[str]) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cell = {(r["planner"], r["scenario"], r["metric"]): r for r in rows}
+    width = 0.8 / max(len(planners), 1)
+    for m in METRICS:
+        fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(scenario_names), 3.6))
+        for i, p in enumerate(planners):
+            means = np.array([cell[(p, s, m)]["mean"] for s in scenario_names], float)
+            lo = np.array([cell[(p, s, m)]["ci_low"] for s in scenario_names], float)
+            hi = np.array([cell[(p, s, m)]["ci_high"] for s in scenario_names], float)
+            err = np.nan_to_num(np.stack([means - lo, hi - means]))
+            ax.bar(np.arange(len(scenario_names)) + i * width, np.nan_to_num(means), width, yerr=err, capsize=2,
+                   label=p)
+        ax.set_xticks(np.arange(len(scenario_names)) + width * (len(planners) - 1) / 2, scenario_names)
+        ax.set_ylabel(f"{m} ({UNITS[m]})" if m in UNITS else m)
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / f"bars_{m}.png", dpi=110)
+        plt.close(fig)
+
+
+def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str, Any, Record]], dt: float) -> None:
+    """The first episode of every planner on map 0, in the style of the paper's qualitative figure."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    res = 0.1
+    fig, ax = plt.subplots(figsize=(7, 7))
+    ax.imshow(occupied, origin="lower", cmap="Greys", extent=(0, occupied.shape[1] * res, 0, occupied.shape[0] * res),
+              alpha=0.6)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    stamp_every = int(round(2.0 / dt))
+    for (label, start, rec), color in zip(runs, colors * 4):
+        valid = rec.valid[:, 0]
+        path = np.concatenate([start[0, None, :2], rec.position[valid, 0]])
+        ax.plot(path[:, 0], path[:, 1], color=color, lw=1.5, label=label)
+        for t in range(0, len(path), stamp_every):
+            ax.plot(*path[t], "o", color=color, ms=3)
+            ax.annotate(f"{t * dt:.0f}", path[t], fontsize=6, color=color, xytext=(2, 2), textcoords="offset points")
+    label, start, rec = runs[0]
+    valid = rec.valid[:, 0]
+    tracks = rec.crowd[valid, 0]  # the crowd is the same for every planner (same seeds)
+    for m in np.nonzero(rec.crowd_active[0])[0]:
+        track = tracks[:, m]
+        ax.plot(track[:, 0], track[:, 1], color="tab:red", lw=0.8, alpha=0.6)
+        ax.annotate("0 s", track[0], fontsize=6, color="tab:red")
+        ax.annotate(f"{len(track) * dt:.0f} s", track[-1], fontsize=6, color="tab:red")
+    ax.plot(*start[0, :2], "s", color="k", ms=6, label="start")
+    ax.plot(*goal, "*", color="k", ms=12, label="goal")
+    side = scenario.size * res
+    ax.set_xlim(0, side)
+    ax.set_ylim(0, side)
+    ax.set_aspect("equal")
+    ax.set_title(f"{scenario.name}: {scenario.description} (obstacle tracks red; times in s; "
+                 f"tracks as long as the first planner's episode)", fontsize=8)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out / f"trajectories_{scenario.name}.png", dpi=120)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------------------------------ main
+def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
+    """Run everything `cfg` asks for; returns the result rows (also written to `cfg.out`)."""
+    from holonav_jax import metrics as metrics_lib
+
+    names = [p.strip() for p in cfg.planners.split(",") if p.strip()]
+    scenario_list = scenarios_lib.resolve(cfg.scenarios)
+
+    def env_for_agent(agent: int):
+        return env_for(agent, cfg.max_steps)
+
+    policies = [load_policy(n, env_for_agent) for n in names]
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    labels = [p.name for p in policies]
+    bar = _progress(cfg, len(policies) * len(scenario_list))
+    for scenario in scenario_list:
+        runs = []
+        for policy in policies:
+            env = env_for_agent(policy.agent)
+            params = scenarios_lib.build_params(env, scenario)
+            start, rec = run_episodes(env, params, policy, scenario, cfg.episodes, cfg.max_steps)
+            levels = np.asarray(scenarios_lib.episode_levels(scenario, cfg.episodes))
+            geo = np.asarray(params.pool.levels.goal_geodesic)
+            res = env.config.map.resolution
+            cells = np.floor(start[:, 1::-1] / res).astype(int)
+            geodesic = geo[levels, cells[:, 0], cells[:, 1]]
+            table = episode_table(start, rec, geodesic, env.config.robot.dt, cfg.max_collisions)
+            for m in METRICS:
+                s = metrics_lib.summarize(table[m], rate=m in RATES)
+                rows.append({"planner": policy.name, "scenario": scenario.name, "metric": m, "mean": s.mean,
+                             "ci_low": s.low, "ci_high": s.high, "episodes": s.count})
+            runs.append((policy.name, start, rec))
+            bar(f"{policy.name} / {scenario.name}: success {np.mean(table['success']):.2f}")
+        occupied = np.asarray(params.pool.levels.occupied[0])
+        trajectory_figure(out, scenario, occupied, np.asarray(params.pool.levels.goal[0]), runs,
+                          env.config.robot.dt)
+    write_results(out, rows)
+    (out / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list]))
+    bar_charts(out, rows, labels, [s.name for s in scenario_list])
+    log(f"[evaluate] wrote {out / 'results.csv'}, results.md, bars_*.png, trajectories_*.png")
+    return rows
+
+
+def _progress(cfg: EvalConfig, total: int):
+    use_bar = cfg.progress == "bar" or (cfg.progress == "auto" and sys.stderr.isatty())
+    if use_bar:
+        from tqdm import tqdm
+        t = tqdm(total=total, unit="run")
+
+        def tick(msg):
+            t.set_postfix_str(msg)
+            t.update(1)
+        return tick
+    count = [0]
+
+    def log(msg):
+        count[0] += 1
+        print(f"[evaluate] {count[0]}/{total} {msg}", flush=True)
+    return log
+
+
+def parse(argv: Sequence[str]) -> EvalConfig:
+    cfg = cli.parse(EvalConfig, list(argv))
+    if cfg.episodes < 1:
+        raise UsageError(f"episodes: must be >= 1, got {cfg.episodes}")
+    if cfg.max_steps < 1:
+        raise UsageError(f"max_steps: must be >= 1, got {cfg.max_steps}")
+    if cfg.max_collisions < 0:
+        raise UsageError(f"max_collisions: must be >= 0, got {cfg.max_collisions}")
+    if cfg.progress not in ("auto", "bar", "log"):
+        raise UsageError(f"progress: must be auto, bar or log, got {cfg.progress!r}")
+    names = [p.strip() for p in cfg.planners.split(",") if p.strip()]
+    if not names:
+        raise UsageError("planners: empty list")
+    for name in names:
+        check_planner(name)
+    try:
+        scenarios_lib.resolve(cfg.scenarios)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    return cfg
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(__doc__.strip())
+        print("\nKeys:")
+        for key, kind, default in cli.describe(EvalConfig):
+            print(f"  {key:<16} {kind:<6} {default!r}")
+        print(f"\nScenarios: {', '.join(f'{k} ({v.description})' for k, v in scenarios_lib.SCENARIOS.items())}")
+        return 0
+    try:
+        cfg = parse(argv)
+        evaluate(cfg)
+    except UsageError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""Fixed evaluation scenarios (paper Sec. V: 5 / 15 / 20 obstacles, obstacle clusters, running obstacles).
+
+A scenario is data: the numbers of one stage-table row (map kind and size, static obstacles, crowd
+size and speeds, start-goal distance, clustering), how many fixed maps it has, and a seed. The seed
+fixes the maps, their start and goal, and the list of per-episode crowd seeds, so every planner meets
+exactly the same episodes. Add a scenario by adding an entry to `SCENARIOS`; the evaluator needs no
+change.
+
+Every scenario shares one static environment shape (`eval_env_config`), so switching scenarios never
+recompiles a planner: only `EnvParams` (the stage table row and the level pool) changes.
+
+Interpretation (the paper does not give numbers): obstacles in the "N obstacles" scenarios are the
+moving ones (the paper moves them with Pedsim), on a 20 m outdoor map with a few static obstacles;
+"clusters" groups the static obstacles around 4 centres; "running" obstacles walk at 0.6-1.0 m/s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from holonav_jax import env as env_lib
+from holonav_jax import level_pool
+from holonav_jax.config import NUM_STAGES, OUTDOOR, EnvConfig, StageTable
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    dynamic: int  # moving obstacles
+    dynamic_speed_min: float = 0.3  # m/s, as in training
+    dynamic_speed_max: float = 0.6
+    known_static: int = 6
+    unknown_static: int = 4
+    cluster_spread: float = 0.0  # m; > 0 groups the static obstacles
+    map_kind: int = OUTDOOR
+    size: int = 200  # cells (0.1 m): 20 m
+    goal_distance_min: float = 12.0  # m, start-goal straight line
+    goal_distance_max: float = 16.0
+    num_maps: int = 1  # fixed maps (each with a fixed start and goal); episodes cycle through them
+    seed: int = 0
+
+    def stage_table(self) -> StageTable:
+        """The scenario as a stage table whose every column holds this scenario's row."""
+        return StageTable(**{f.name: (getattr(self, f.name),) * NUM_STAGES for f in dataclasses.fields(StageTable)})
+
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
+    Scenario("obs5", "5 moving obstacles", dynamic=5, seed=101),
+    Scenario("obs15", "15 moving obstacles", dynamic=15, seed=102),
+    Scenario("obs20", "20 moving obstacles", dynamic=20, seed=103),
+    Scenario("clusters", "static obstacle clusters + 10 moving obstacles", dynamic=10, known_static=10,
+             unknown_static=10, cluster_spread=0.8, seed=104),
+    Scenario("running", "10 running obstacles (0.6-1.0 m/s)", dynamic=10, dynamic_speed_min=0.6,
+             dynamic_speed_max=1.0, seed=105),
+)}
+
+# Static shape shared by every scenario: the largest crowd and pool any of them needs.
+MAX_DYNAMIC = 20
+MAX_MAPS = 4
+
+
+def resolve(names: str) -> list[Scenario]:
+    """Scenarios from a comma-separated list of names or "all"; ValueError names an unknown one."""
+    if names == "all":
+        return list(SCENARIOS.values())
+    out = []
+    for name in (n.strip() for n in names.split(",") if n.strip()):
+        if name not in SCENARIOS:
+            raise ValueError(f"scenarios: unknown scenario {name!r}; known: {', '.join(SCENARIOS)} or all")
+        out.append(SCENARIOS[name])
+    if not out:
+        raise ValueError("scenarios: empty list")
+    return out
+
+
+def eval_env_config(agent: int, episode_steps: int, base: EnvConfig | None = None) -> EnvConfig:
+    """The static environment every scenario runs in (for `agent`'s observation)."""
+    base = base or EnvConfig()
+    crowd = dataclasses.replace(base.crowd, max_dynamic=max(base.crowd.max_dynamic, MAX_DYNAMIC))
+    num_spawn = max(base.map.num_spawn_points, crowd.max_dynamic)
+    return dataclasses.replace(base, agent=agent, stage=1, episode_steps=episode_steps, pool_size=MAX_MAPS,
+                               crowd=crowd, map=dataclasses.replace(base.map, num_spawn_points=num_spawn)).validate()
+
+
+def check(scenario: Scenario) -> None:
+    """ValueError naming the field of a scenario that does not fit the shared static shape."""
+    if not 1 <= scenario.num_maps <= MAX_MAPS:
+        raise ValueError(f"scenario {scenario.name}: num_maps must be in 1..{MAX_MAPS}, got {scenario.num_maps}")
+    if not 0 <= scenario.dynamic <= MAX_DYNAMIC:
+        raise ValueError(f"scenario {scenario.name}: dynamic must be in 0..{MAX_DYNAMIC}, got {scenario.dynamic}")
+
+
+def build_params(env: env_lib.NavEnv, scenario: Scenario) -> env_lib.EnvParams:
+    """EnvParams of `scenario` for `env` (built with `eval_env_config`): its fixed maps in the pool,
+    evaluation mode on. The same scenario gives the same maps for every planner."""
+    check(scenario)
+    table = env_lib.stage_table(dataclasses.replace(env.config, stages=scenario.stage_table()))
+    pool = _build(env.config)(jax.random.PRNGKey(scenario.seed), table, jnp.int32(1))
+    env_lib.check_pool(pool, scenario.name, env.config)
+    return env.params_with_pool(pool)._replace(stages=table, eval_mode=jnp.asarray(True))
+
+
+_BUILDERS: dict = {}
+
+
+def _build(cfg: EnvConfig):
+    if cfg not in _BUILDERS:
+        # The stage is an argument, not a constant: XLA would otherwise constant-fold map generation.
+        _BUILDERS[cfg] = jax.jit(lambda key, table, stage: level_pool.build_pool(key, cfg, table, stage))
+    return _BUILDERS[cfg]
+
+
+def episode_levels(scenario: Scenario, episodes: int) -> jax.Array:
+    """int32[E]: the fixed map of every episode (episodes cycle through the scenario's maps)."""
+    return jnp.arange(episodes, dtype=jnp.int32) % scenario.num_maps
+
+
+def episode_keys(scenario: Scenario, episodes: int) -> jax.Array:
+    """The shared per-episode seeds (crowd spawn and motion), the same for every planner."""
+    base = jax.random.PRNGKey(scenario.seed + 7919)
+    return jax.vmap(lambda e: jax.random.fold_in(base, e))(jnp.arange(episodes))

@@ -107,11 +107,32 @@ def plot_reward_terms(runs: dict[str, dict], out: Path, window: int) -> Path:
     return path
 
 
+def summary_table(runs: dict[str, dict], window: int) -> str:
+    """Markdown: per run and seed, the env steps at which each stage was first trained on, and the
+    success rate over the last `window` updates (episode-weighted)."""
+    stages = sorted({int(s) for seeds in runs.values() for cols in seeds.values() for s in cols["stage"]})
+    lines = ["| run | seed | " + " | ".join(f"stage {s} from" for s in stages) + " | env steps | final success |",
+             "|---|---|" + "---|" * len(stages) + "---|---|"]
+    for label, seeds in runs.items():
+        for seed, cols in seeds.items():
+            steps, stage = cols["env_steps"], cols["stage"].astype(int)
+            first = []
+            for s in stages:
+                hit = np.nonzero(stage == s)[0]
+                # A row's env_steps count the steps after its update; the stage began before it.
+                started = steps[hit[0] - 1] if len(hit) and hit[0] > 0 else 0
+                first.append(f"{int(started):,}" if len(hit) else "–")
+            final = smoothed_success(cols, window)[-1]
+            lines.append(f"| {label} | {seed} | " + " | ".join(first) + f" | {int(steps[-1]):,} | {final:.2f} |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", nargs="+", help="run folders (runs/<name>)")
     ap.add_argument("--out", default=".", help="folder for the PNGs")
     ap.add_argument("--smooth", type=int, default=10, help="updates in the smoothing window")
+    ap.add_argument("--summary", action="store_true", help="also print when each stage was reached (markdown)")
     args = ap.parse_args(argv)
     try:
         runs = {Path(r).name: read_run(Path(r)) for r in args.runs}
@@ -122,6 +143,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for path in (plot_success(runs, out, args.smooth), plot_reward_terms(runs, out, args.smooth)):
         print(f"wrote {path}")
+    if args.summary:
+        print(summary_table(runs, args.smooth))
     return 0
 
 

@@ -229,3 +229,11 @@ def test_smoothed_success_weights_updates_by_their_episodes():
     from holonav_jax import plots
     cols = {"episodes": np.array([10.0, 30.0, 0.0]), "success_rate": np.array([1.0, 0.0, np.nan])}
     np.testing.assert_allclose(plots.smoothed_success(cols, 2), [1.0, 10 / 40, 0.0])
+
+
+def test_summary_table_reports_when_each_stage_started():
+    from holonav_jax import plots
+    cols = {"env_steps": np.array([100.0, 200.0, 300.0, 400.0]), "stage": np.array([1.0, 1.0, 2.0, 2.0]),
+            "episodes": np.array([10.0, 10.0, 10.0, 10.0]), "success_rate": np.array([0.0, 1.0, 0.5, 0.5])}
+    table = plots.summary_table({"run": {0: cols}}, window=2)
+    assert "| run | 0 | 0 | 200 | 400 | 0.50 |" in table

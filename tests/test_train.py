@@ -95,6 +95,11 @@ def test_without_success_the_stage_stays_and_the_pool_refreshes_round_robin(tiny
     assert not reserved & set(np.asarray(new.rollout.env_state.level_id[0])[started].tolist())
 
 
+def test_several_seeds_are_refused_until_the_hang_is_fixed():
+    with pytest.raises(ValueError, match="num_seeds"):
+        validate(cli.parse(TrainConfig, ["num_seeds=2"]).with_env_resolved())
+
+
 def test_pool_reserve_must_fit_the_pool():
     with pytest.raises(ValueError, match="curriculum.refresh_levels"):
         validate(cli.parse(TrainConfig, ["curriculum.refresh_levels=4", "env.pool_size=16"]).with_env_resolved())
@@ -134,14 +139,13 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
 # ------------------------------------------------------------------------------------------ CLI end to end
 @pytest.fixture(scope="module")
 def cli_runs(tmp_path_factory, compile_cache):
-    """A straight 2-chunk run, a 1-chunk run resumed to 2 chunks, and the straight run on 2 devices with
-    a second seed beside it."""
+    """A straight 2-chunk run, a 1-chunk run resumed to 2 chunks, and the straight run on 2 devices."""
     root = tmp_path_factory.mktemp("runs")
     base = [*TINY, f"runs_dir={root}"]
     straight = run_cli([*base, "name=straight", "total_steps=1024"], compile_cache)
     half = run_cli([*base, "name=half", "total_steps=512"], compile_cache)
     resumed = run_cli([f"resume={root / 'half'}", "total_steps=1024"], compile_cache)
-    two = run_cli([*base, "name=two_devices", "total_steps=1024", "num_seeds=2"], compile_cache, devices=2)
+    two = run_cli([*base, "name=two_devices", "total_steps=1024"], compile_cache, devices=2)
     return root, {"straight": straight, "half": half, "resumed": resumed, "two_devices": two}
 
 
@@ -168,16 +172,11 @@ def test_resumed_run_matches_the_uninterrupted_one_bit_for_bit(cli_runs):
     assert _without_timing(read_metrics(root / "half")) == _without_timing(read_metrics(root / "straight"))
 
 
-def test_two_devices_and_a_second_seed_give_the_same_result_as_one(cli_runs):
-    """Seed 0 of a 2-seed run on 2 devices equals the 1-seed run on 1 device: the same per-environment
-    random streams and (strided) minibatches however the environments are split, seeds independent;
-    only the order of floating-point sums differs. Seed 1 is a different run."""
+def test_two_devices_give_the_same_result_as_one(cli_runs):
+    """The same per-environment random streams and (strided) minibatches however the environments are
+    split; only the order of floating-point sums differs."""
     root, _ = cli_runs
-    one, both = read_metrics(root / "straight"), read_metrics(root / "two_devices")
-    two = [r for r in both if r["seed"] == "0"]
-    other = [r for r in both if r["seed"] == "1"]
-    assert len(other) == len(two) == len(one)
-    assert [r["mean_return"] for r in other] != [r["mean_return"] for r in two]
+    one, two = read_metrics(root / "straight"), read_metrics(root / "two_devices")
     for a, b in zip(one, two, strict=True):
         for key in ("episodes", "stage"):
             assert a[key] == b[key]

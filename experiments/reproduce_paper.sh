@@ -18,6 +18,6 @@ AGENTS=${AGENTS:-"1 2 3 4 5 6"} bash "$(dirname "$0")/sweep_agents.sh" total_ste
   runs_dir="$out/runs" "$@"
 python -m holonav_jax.plots "$out"/runs/agent*_seed"$seed" --out "$out/figures"
 planners=$(ls -d "$out"/runs/agent*_seed"$seed" | paste -sd, -)
-python -m holonav_jax.evaluate planners="$planners,dwa,mppi" scenarios=all episodes="$episodes" \
+python -m holonav_jax.evaluate planners="$planners,dwa,mppi,teb" scenarios=all episodes="$episodes" \
   out="$out/evaluation"
 echo "== $out/figures (training), $out/evaluation (results.md, results.csv, bars_*.png, trajectories_*.png)"

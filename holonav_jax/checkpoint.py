@@ -53,6 +53,32 @@ class Store:
             raise CheckpointError(f"checkpoint {self.directory / str(step)} cannot be restored "
                                   f"({type(err).__name__}: {str(err).splitlines()[0][:300]})") from None
 
+    def restore_latest_params(self, abstract_params: Any, sharding: Any) -> Any:
+        """Only the `params` entry of the latest checkpoint (what a policy needs), placed with `sharding`.
+
+        A partial restore: the rest of the training state (which changes between versions of the code)
+        is not read, so evaluation also works on runs saved by older code or on other device counts.
+        """
+        step = self.latest_step()
+        if step is None:
+            raise CheckpointError(f"no checkpoint in {self.directory}")
+        target = {"params": jax.tree_util.tree_map(
+            lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding), abstract_params)}
+        restore_args = jax.tree_util.tree_map(lambda _: ocp.ArrayRestoreArgs(sharding=sharding), target)
+        path = self.directory / str(step) / "default"
+        try:
+            restored = ocp.PyTreeCheckpointer().restore(
+                path, args=ocp.args.PyTreeRestore(item=target, restore_args=restore_args, transforms={}))
+        except Exception as err:  # noqa: BLE001
+            raise CheckpointError(f"checkpoint {self.directory / str(step)} cannot be restored "
+                                  f"({type(err).__name__}: {str(err).splitlines()[0][:300]})") from None
+        got = jax.tree_util.tree_map(lambda x: (x.shape, x.dtype), restored["params"])
+        want = jax.tree_util.tree_map(lambda x: (x.shape, x.dtype), abstract_params)
+        if got != want:
+            raise CheckpointError(f"checkpoint {self.directory / str(step)}: its network does not match the "
+                                  "run's config.yaml")
+        return restored["params"]
+
     def close(self) -> None:
         if self._manager is not None:
             self._manager.close()

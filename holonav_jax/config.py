@@ -105,6 +105,12 @@ class RewardConfig:
     time_cost: float = 0.0  # per step; paper names r_tc but never defines it: an assumption, default 0
     follow_plan: float = 0.1  # paper: + follow_plan * v while within follow_plan_distance of the plan
     follow_plan_distance: float = 0.5  # m, paper
+    # Deviation from the paper, on by default: weight the follow-plan term's v by the cosine between the
+    # heading and the plan's direction at the closest plan point (over follow_plan_heading_points points).
+    # With the paper's plain v, driving back and forth along the plan (or circling on it) earns as much
+    # as driving to the goal: 12 M-step runs with it spent > 90 % of stage-2 episodes that way (README).
+    follow_plan_heading: bool = True
+    follow_plan_heading_points: int = 5  # plan points (0.1 m apart) ahead of the closest one
     approach_plan: float = 0.2  # paper: + approach_plan * (decrease of the distance to the plan)
     abrupt_turn: float = 1e-3  # paper: - abrupt_turn * |omega_t - omega_{t-1}|^4 (1/1000)
     # arena-rosnav applies the plan and smoothness terms only while the nearest obstacle is farther than

@@ -85,6 +85,17 @@ def stage_table(cfg: EnvConfig) -> maps.StageRow:
                             for f in maps.StageRow._fields})
 
 
+def _plan_alignment(plan: planner.PlanBuffer, index: jax.Array, pose: jax.Array, goal: jax.Array,
+                    points: jax.Array) -> jax.Array:
+    """cos of the angle between the heading and the plan's direction from point `index` to the point
+    `points` further on (towards the goal where the plan ends there)."""
+    last = jnp.maximum(plan.length, 1) - 1
+    ahead = plan.points[jnp.minimum(index + points, last)] - plan.points[index]
+    ahead = jnp.where(jnp.sum(ahead**2) > 1e-6, ahead, goal - pose[:2])
+    norm = jnp.maximum(jnp.hypot(ahead[0], ahead[1]), 1e-6)
+    return (ahead[0] * jnp.cos(pose[2]) + ahead[1] * jnp.sin(pose[2])) / norm
+
+
 def select_tree(pred: jax.Array, on_true, on_false):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
 
@@ -298,7 +309,8 @@ class NavEnv:
         prev_plan_distance = jnp.where(replanned, plan_distance, state.plan_distance)
         terms = rewards.reward_terms(params.reward, state.goal_distance, goal_distance, success, collision,
                                      jnp.minimum(static_clear, crowd_clear), prev_plan_distance, plan_distance,
-                                     command, state.velocity[1])
+                                     command, state.velocity[1],
+                                     _plan_alignment(plan, plan_index, pose, goal, params.reward.follow_plan_heading_points))
         reward = sum(terms.values())
         step = state.step + 1
         terminated = success | (collision & ~params.eval_mode)

@@ -1,4 +1,4 @@
-"""`python -m holonav_jax.evaluate planners=runs/agent1_seed0,runs/agent2_seed0,dwa,mppi scenarios=all episodes=150`
+"""`python -m holonav_jax.evaluate planners=runs/agent1_seed0,runs/agent2_seed0,dwa,mppi,teb scenarios=all episodes=150`
 
 Runs every planner on every scenario (`scenarios.py`) for the same episodes (same maps, starts, goals and
 crowd seeds), vmapped over episodes inside one jitted `lax.scan` per planner and scenario, in evaluation
@@ -12,9 +12,9 @@ interval, episodes), `results.md` (one table per scenario, like the paper's), `b
 poses with time stamps, obstacle tracks with start and end times).
 
 Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, seed 0, acting with the
-mean action), `dwa` (ROS DWA semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults) and
-`mppi` ("MPPI (MPC)"). Bad input (an unknown planner or scenario, a folder that is not a run) exits with
-status 2 and names it before anything heavy runs.
+mean action), `dwa` (ROS DWA semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults),
+`mppi` ("MPPI (MPC)") and `teb` ("TEB-like (JAX)"). Bad input (an unknown planner or scenario, a folder
+that is not a run) exits with status 2 and names it before anything heavy runs.
 """
 
 from __future__ import annotations
@@ -38,13 +38,13 @@ METRICS = ("success", "collisions", "timeout", "path_length", "time_to_goal", "s
 RATES = ("success", "timeout")
 UNITS = {"path_length": "m", "time_to_goal": "s", "mean_abs_jerk": "m/s³", "mean_curvature": "1/m",
          "min_clearance": "m"}
-CLASSIC = ("dwa", "dwa_ros", "mppi")
-LABELS = {"dwa": "DWA", "dwa_ros": "DWA (ROS defaults)", "mppi": "MPPI (MPC)"}
+CLASSIC = ("dwa", "dwa_ros", "mppi", "teb")
+LABELS = {"dwa": "DWA", "dwa_ros": "DWA (ROS defaults)", "mppi": "MPPI (MPC)", "teb": "TEB-like (JAX)"}
 
 
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
-    planners: str = "dwa,mppi"  # comma-separated: run folders and/or dwa, dwa_ros, mppi
+    planners: str = "dwa,mppi,teb"  # comma-separated: run folders and/or dwa, dwa_ros, mppi, teb
     scenarios: str = "all"  # comma-separated names (scenarios.SCENARIOS) or all
     episodes: int = 150  # per planner and scenario (paper)
     max_steps: int = 600  # time limit in steps of 0.1 s (60 s)
@@ -93,13 +93,15 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
     import jax
     import jax.numpy as jnp
 
-    from holonav_jax.baselines import dwa, mppi
+    from holonav_jax.baselines import dwa, mppi, teb
 
     if name in CLASSIC:
         env = env_for_agent(2)
         if (name, env) not in _CLASSIC_CACHE:  # the same object again: its compiled rollout is reused
-            parts = (dwa.make(env, dwa.PRESETS["arena" if name == "dwa" else "ros"]) if name != "mppi"
-                     else mppi.make(env))
+            makers = {"dwa": lambda: dwa.make(env, dwa.PRESETS["arena"]),
+                      "dwa_ros": lambda: dwa.make(env, dwa.PRESETS["ros"]),
+                      "mppi": lambda: mppi.make(env), "teb": lambda: teb.make(env)}
+            parts = makers[name]()
             _CLASSIC_CACHE[(name, env)] = Policy(LABELS[name], 2, *parts)
         return _CLASSIC_CACHE[(name, env)]
 
@@ -116,11 +118,11 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
     prog = trainer.make_program(cfg)
     abstract = jax.eval_shape(trainer.make_init(prog), jax.random.split(jax.random.PRNGKey(0), cfg.num_seeds))
     try:
-        state = checkpoint.Store(run / "checkpoints", cfg.keep_checkpoints).restore_latest(
-            abstract, trainer.state_shardings(prog, abstract))
+        params = checkpoint.Store(run / "checkpoints", cfg.keep_checkpoints).restore_latest_params(
+            abstract.params, jax.sharding.SingleDeviceSharding(jax.devices()[0]))
     except checkpoint.CheckpointError as err:
         raise UsageError(f"planners: {name}: {err}") from None
-    net_params = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], state.params)  # seed 0
+    net_params = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], params)  # seed 0
     network = prog.network
     env = env_for_agent(cfg.agent)
     space = env.action_space(None)

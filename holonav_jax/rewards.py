@@ -28,6 +28,8 @@ class RewardParams(NamedTuple):
     time_cost: jax.Array
     follow_plan: jax.Array
     follow_plan_distance: jax.Array  # m
+    follow_plan_heading: jax.Array  # bool
+    follow_plan_heading_points: jax.Array  # int32
     approach_plan: jax.Array
     abrupt_turn: jax.Array
     gate_near_obstacles: jax.Array  # bool
@@ -35,8 +37,8 @@ class RewardParams(NamedTuple):
 
     @classmethod
     def from_config(cls, cfg: RewardConfig) -> "RewardParams":
-        return cls(**{name: jnp.asarray(getattr(cfg, name), bool if name == "gate_near_obstacles" else jnp.float32)
-                      for name in cls._fields})
+        dtypes = {"gate_near_obstacles": bool, "follow_plan_heading": bool, "follow_plan_heading_points": jnp.int32}
+        return cls(**{name: jnp.asarray(getattr(cfg, name), dtypes.get(name, jnp.float32)) for name in cls._fields})
 
 
 TERMS = ("goal", "collision", "approach", "safe_distance", "follow_plan", "approach_plan", "abrupt_turn", "time")
@@ -44,7 +46,8 @@ TERMS = ("goal", "collision", "approach", "safe_distance", "follow_plan", "appro
 
 def reward_terms(w: RewardParams, prev_goal_distance: jax.Array, goal_distance: jax.Array, success: jax.Array,
                  collision: jax.Array, nearest_obstacle: jax.Array, prev_plan_distance: jax.Array,
-                 plan_distance: jax.Array, velocity: jax.Array, prev_omega: jax.Array) -> dict[str, jax.Array]:
+                 plan_distance: jax.Array, velocity: jax.Array, prev_omega: jax.Array,
+                 plan_alignment: jax.Array) -> dict[str, jax.Array]:
     """Every reward term of one step (f32 scalars; their sum is the reward).
 
     Args:
@@ -53,6 +56,8 @@ def reward_terms(w: RewardParams, prev_goal_distance: jax.Array, goal_distance: 
       nearest_obstacle: metres from the robot centre to the nearest static or dynamic obstacle.
       prev_plan_distance, plan_distance: metres to the nearest global-plan point before and after.
       velocity: (v, omega) executed in this step; prev_omega: omega of the step before.
+      plan_alignment: cosine between the heading and the plan's direction at the closest plan point
+        (used by the follow-plan term when `follow_plan_heading` is on).
     """
     progress = prev_goal_distance - goal_distance  # > 0 when the robot got closer
     factor = jnp.where(progress > 0, w.approach_closer, w.approach_farther)
@@ -63,7 +68,9 @@ def reward_terms(w: RewardParams, prev_goal_distance: jax.Array, goal_distance: 
         "collision": jnp.where(collision, w.collision, 0.0),
         "approach": factor * progress,
         "safe_distance": jnp.where(nearest_obstacle < w.safe_distance, w.safe_distance_penalty, 0.0),
-        "follow_plan": jnp.where(gate & (plan_distance < w.follow_plan_distance), w.follow_plan * velocity[0], 0.0),
+        "follow_plan": jnp.where(gate & (plan_distance < w.follow_plan_distance),
+                                 w.follow_plan * velocity[0] * jnp.where(w.follow_plan_heading, plan_alignment, 1.0),
+                                 0.0),
         "approach_plan": jnp.where(gate & (towards_plan > 0), w.approach_plan * towards_plan, 0.0),
         "abrupt_turn": jnp.where(gate, -w.abrupt_turn * jnp.abs(velocity[1] - prev_omega) ** 4, 0.0),
         "time": -w.time_cost,

@@ -1,12 +1,39 @@
-"""Shared fixtures. Building a level pool compiles for a few seconds, so environments are shared."""
+"""Shared fixtures. Building a level pool compiles for a few seconds, so environments are shared.
+
+Compiling dominates the suite's time, and many tests compile the same program again (a new environment
+object, a CLI subprocess): a persistent XLA cache for the session (a temporary folder, inherited by the
+subprocesses through JAX_COMPILATION_CACHE_DIR) compiles each distinct program once. Set
+JAX_COMPILATION_CACHE_DIR yourself to keep the cache between runs.
+"""
 
 from __future__ import annotations
+
+import os
+import shutil
+import tempfile
 
 import jax
 import numpy as np
 import pytest
 
 import holonav_jax
+
+_OWN_CACHE: list[str] = []
+
+
+def pytest_configure(config):
+    if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        _OWN_CACHE.append(tempfile.mkdtemp(prefix="holonav-jax-cache-"))
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = _OWN_CACHE[0]
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                      float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+
+
+def pytest_unconfigure(config):
+    for path in _OWN_CACHE:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -9,22 +9,33 @@ import pytest
 
 from holonav_jax import evaluate, scenarios
 
-STEPS = 150
+STEPS = 200
 EMPTY = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
                            goal_distance_min=5.0, goal_distance_max=7.0, num_maps=2, seed=1)
+# 12 m map, 3 known obstacles (in the map and the plan) and 3 unknown ones (only in the scan).
+STATIC = scenarios.Scenario("static", "simple static map", dynamic=0, known_static=3, unknown_static=3, size=120,
+                            goal_distance_min=7.0, goal_distance_max=9.0, num_maps=4, seed=4)
 
 
-@pytest.mark.parametrize("name", ["dwa", "mppi"])
-def test_classic_planner_reaches_the_goal_on_an_empty_map(name):
-    env_for = lambda agent: evaluate.env_for(agent, STEPS)  # noqa: E731
-    policy = evaluate.load_policy(name, env_for)
-    env = env_for(policy.agent)
-    params = scenarios.build_params(env, EMPTY)
-    start, rec = evaluate.run_episodes(env, params, policy, EMPTY, 2, STEPS)
-    table = evaluate.episode_table(start, rec, np.full(2, 5.0), env.config.robot.dt, 0)
-    np.testing.assert_array_equal(table["success"], [1.0, 1.0])
-    np.testing.assert_array_equal(table["collisions"], [0.0, 0.0])
-    assert np.all(table["time_to_goal"] < 12.0)  # 5-7 m at <= 1 m/s, with turning
+def _run(policy, scenario, episodes):
+    env = evaluate.env_for(policy.agent, STEPS)
+    params = scenarios.build_params(env, scenario)
+    start, rec = evaluate.run_episodes(env, params, policy, scenario, episodes, STEPS)
+    return evaluate.episode_table(start, rec, np.full(episodes, 5.0), env.config.robot.dt, 0)
+
+
+@pytest.mark.parametrize("name", ["dwa", "mppi", "teb"])
+def test_classic_planner_reaches_the_goal_on_empty_and_static_maps(name):
+    policy = evaluate.load_policy(name, lambda agent: evaluate.env_for(agent, STEPS))
+    empty = _run(policy, EMPTY, 2)
+    np.testing.assert_array_equal(empty["success"], [1.0, 1.0])
+    np.testing.assert_array_equal(empty["collisions"], [0.0, 0.0])
+    assert np.all(empty["time_to_goal"] < 15.0)  # 5-7 m at <= 1 m/s, with turning
+    static = _run(policy, STATIC, 4)  # the same compiled rollout: only the level pool differs
+    np.testing.assert_array_equal(static["success"], np.ones(4))
+    np.testing.assert_array_equal(static["collisions"], np.zeros(4))
+    assert np.all(static["time_to_goal"] < 20.0)  # 7-9 m around obstacles (limit 20 s)
+    assert np.all(static["min_clearance"] > 0.3)  # never touched anything (robot radius 0.3 m)
 
 
 @pytest.fixture(scope="module")

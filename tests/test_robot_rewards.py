@@ -57,10 +57,10 @@ W = rewards.RewardParams.from_config(RewardConfig())
 
 
 def terms(prev=5.0, now=5.0, success=False, collision=False, nearest=2.0, prev_plan=0.2, plan=0.2,
-          v=0.0, omega=0.0, prev_omega=0.0, w=W):
+          v=0.0, omega=0.0, prev_omega=0.0, alignment=1.0, w=W):
     out = rewards.reward_terms(w, jnp.float32(prev), jnp.float32(now), jnp.bool_(success), jnp.bool_(collision),
                                jnp.float32(nearest), jnp.float32(prev_plan), jnp.float32(plan),
-                               jnp.array([v, omega], jnp.float32), jnp.float32(prev_omega))
+                               jnp.array([v, omega], jnp.float32), jnp.float32(prev_omega), jnp.float32(alignment))
     return {k: float(x) for k, x in out.items()}
 
 
@@ -88,6 +88,14 @@ def test_time_cost_defaults_to_zero_and_is_configurable():
 def test_follow_plan_inside_and_outside_half_a_metre():
     assert terms(plan=0.49, v=0.8)["follow_plan"] == pytest.approx(0.1 * 0.8)
     assert terms(plan=0.51, v=0.8)["follow_plan"] == 0.0
+
+
+def test_follow_plan_is_weighted_by_the_heading_along_the_plan():
+    # Default: v * cos(heading - plan direction); backwards along the plan costs as much as forwards earns.
+    assert terms(plan=0.2, v=0.8, alignment=0.5)["follow_plan"] == pytest.approx(0.1 * 0.8 * 0.5)
+    assert terms(plan=0.2, v=0.8, alignment=-1.0)["follow_plan"] == pytest.approx(-0.1 * 0.8)
+    paper = W._replace(follow_plan_heading=jnp.bool_(False))  # the paper's plain 0.1 v
+    assert terms(plan=0.2, v=0.8, alignment=-1.0, w=paper)["follow_plan"] == pytest.approx(0.1 * 0.8)
 
 
 def test_approach_plan_only_when_getting_closer():

@@ -32,9 +32,9 @@ def _keep_xla_flags(monkeypatch):
 
 
 @pytest.fixture(scope="session")
-def compile_cache(tmp_path_factory):
-    """A persistent XLA cache shared by the CLI subprocesses (the same program compiles once)."""
-    return str(tmp_path_factory.mktemp("jax_cache"))
+def compile_cache():
+    """The session's persistent XLA cache (conftest), shared with the CLI subprocesses."""
+    return os.environ["JAX_COMPILATION_CACHE_DIR"]
 
 
 def run_cli(args, cache, devices=1, cwd=None):

@@ -268,7 +268,8 @@ def bar_charts(out: Path, rows: list[dict], planners: list[str], scenario_names:
             means = np.array([cell[(p, s, m)]["mean"] for s in scenario_names], float)
             lo = np.array([cell[(p, s, m)]["ci_low"] for s in scenario_names], float)
             hi = np.array([cell[(p, s, m)]["ci_high"] for s in scenario_names], float)
-            err = np.nan_to_num(np.stack([means - lo, hi - means]))
+            # Clipped: a Wilson bound can round a hair past a rate of exactly 0 or 1.
+            err = np.clip(np.nan_to_num(np.stack([means - lo, hi - means])), 0.0, None)
             ax.bar(np.arange(len(scenario_names)) + i * width, np.nan_to_num(means), width, yerr=err, capsize=2,
                    label=p)
         ax.set_xticks(np.arange(len(scenario_names)) + width * (len(planners) - 1) / 2, scenario_names)
@@ -313,8 +314,8 @@ def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str,
     ax.set_xlim(0, side)
     ax.set_ylim(0, side)
     ax.set_aspect("equal")
-    ax.set_title(f"{scenario.name}: {scenario.description} (obstacle tracks red; times in s; "
-                 f"tracks as long as the first planner's episode)", fontsize=8)
+    ax.set_title(f"{scenario.name}: {scenario.description}\nobstacle tracks red; times in s; "
+                 "tracks as long as the first planner's episode", fontsize=8)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(out / f"trajectories_{scenario.name}.png", dpi=120)

@@ -85,3 +85,10 @@ def test_bad_input_exits_2_naming_it(args, name, capsys, tmp_path):
     assert evaluate.main([*args, f"out={tmp_path / 'x'}"]) == 2
     assert name in capsys.readouterr().err
     assert not (tmp_path / "x").exists()  # nothing heavy ran, nothing was written
+
+
+def test_bar_charts_accept_intervals_that_round_past_the_mean(tmp_path):
+    rows = [{"planner": "p", "scenario": "obs5", "metric": m, "mean": 1.0, "ci_low": 0.7, "ci_high": 1.0 - 1e-7,
+             "episodes": 10} for m in evaluate.METRICS]
+    evaluate.bar_charts(tmp_path, rows, ["p"], ["obs5"])
+    assert (tmp_path / "bars_success.png").read_bytes()[:4] == b"\x89PNG"

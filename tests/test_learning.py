@@ -3,7 +3,8 @@
 About 2 minutes on 2 CPU cores. The configuration is the default with a smaller batch per update
 (256 environments x 32 steps) and learning rate 1e-3, which learns stage 1 in ~0.5 M steps (measured
 curves in the issue note); the curriculum is held at stage 1. Thresholds were set from measured runs
-with wide margins: random actions succeed in ~3 % of stage-1 episodes.
+with wide margins: random actions succeed in ~3 % of stage-1 episodes; measured per chunk with the
+default reward: 0.03, 0.09, 0.20, 0.31, 0.39, 0.58 (0.02 ... 0.79 with the paper's follow-plan term).
 """
 
 from __future__ import annotations

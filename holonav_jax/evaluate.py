@@ -247,6 +247,8 @@ def markdown(rows: list[dict], planners: list[str], scenario_names: list[str]) -
                 r = cell[(p, sc, m)]
                 if r["episodes"] == 0 or not np.isfinite(r["mean"]):
                     vals.append("–")
+                elif m in RATES:  # the Wilson interval is asymmetric near 0 and 1: print its ends
+                    vals.append(f"{r['mean']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}]")
                 else:
                     half = (r["ci_high"] - r["ci_low"]) / 2
                     vals.append(f"{r['mean']:.2f} ± {half:.2f}" if np.isfinite(half) else f"{r['mean']:.2f}")

@@ -11,8 +11,8 @@ interval, episodes), `results.md` (one table per scenario, like the paper's), `b
 `trajectories_<scenario>.png` (the first episode of every planner on the scenario's first map: robot
 poses with time stamps, obstacle tracks with start and end times).
 
-Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, seed 0, acting with the
-mean action), `dwa` (ROS DWA semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults),
+Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, acting with the mean
+action; `runs/x@S` picks seed S of a `num_seeds` run, default its first seed), `dwa` (ROS DWA semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults),
 `mppi` ("MPPI (MPC)") and `teb` ("TEB-like (JAX)"). Bad input (an unknown planner or scenario, a folder
 that is not a run) exits with status 2 and names it before anything heavy runs.
 """
@@ -78,15 +78,39 @@ def env_for(agent: int, max_steps: int):
     return _ENV_CACHE[cfg]
 
 
+def split_run_seed(name: str) -> tuple[Path, int | None]:
+    """`runs/x@3` -> (runs/x, 3); `runs/x` -> (runs/x, None): the run's first seed."""
+    folder, at, seed = name.rpartition("@")
+    if not at:
+        return Path(name), None
+    try:
+        return Path(folder), int(seed)
+    except ValueError:
+        raise UsageError(f"planners: {name!r}: the part after @ must be a seed number") from None
+
+
+def _seed_index(name: str, cfg) -> int:
+    """Position of the requested seed among the run's seeds (`cfg.seed` .. `cfg.seed + num_seeds - 1`)."""
+    _, seed = split_run_seed(name)
+    if seed is None:
+        return 0
+    if not cfg.seed <= seed < cfg.seed + cfg.num_seeds:
+        raise UsageError(f"planners: {name!r}: the run trained seeds {cfg.seed}..{cfg.seed + cfg.num_seeds - 1}")
+    return seed - cfg.seed
+
+
 def check_planner(name: str) -> None:
     if name in CLASSIC:
         return
-    run = Path(name)
+    run, _ = split_run_seed(name)
     if not (run / "config.yaml").is_file():
         raise UsageError(f"planners: {name!r} is neither a classic planner ({', '.join(CLASSIC)}) nor a run "
                          "folder (no config.yaml)")
     if not (run / "checkpoints").is_dir():
         raise UsageError(f"planners: run folder {name!r} has no checkpoints")
+    from holonav_jax.train_config import TrainConfig
+
+    _seed_index(name, cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()))
 
 
 def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
@@ -108,8 +132,9 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
     from holonav_jax import checkpoint, networks, trainer
     from holonav_jax.train_config import TrainConfig
 
-    run = Path(name)
+    run, _ = split_run_seed(name)
     cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    seed_index = _seed_index(name, cfg)
     eval_cfg = env_for_agent(cfg.agent).config
     for section in ("robot", "laser", "plan"):  # what the policy's observation and actions depend on
         if getattr(cfg.env, section) != getattr(eval_cfg, section):
@@ -122,7 +147,7 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
             abstract.params, jax.sharding.SingleDeviceSharding(jax.devices()[0]))
     except checkpoint.CheckpointError as err:
         raise UsageError(f"planners: {name}: {err}") from None
-    net_params = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], params)  # seed 0
+    net_params = jax.tree_util.tree_map(lambda x: np.asarray(x)[seed_index], params)
     network = prog.network
     env = env_for_agent(cfg.agent)
     space = env.action_space(None)
@@ -136,7 +161,8 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
         carry, mean, _, _ = network.apply(ctx, carry, obs, start)
         return networks.to_command(mean, low, high), (carry, jnp.zeros_like(start))
 
-    return Policy(f"agent {cfg.agent} ({run.name})", cfg.agent, lambda env, params: net_params, init, act)
+    label = run.name if cfg.num_seeds == 1 else f"{run.name}, seed {cfg.seed + seed_index}"
+    return Policy(f"agent {cfg.agent} ({label})", cfg.agent, lambda env, params: net_params, init, act)
 
 
 # ------------------------------------------------------------------------------------------ episodes

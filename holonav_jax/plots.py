@@ -51,6 +51,10 @@ def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
     return total / count
 
 
+# One colour per run, one line style per seed of a run.
+SEED_STYLES = ["-", "--", "-.", (0, (1, 1))]
+
+
 def plot_success(runs: dict[str, dict], out: Path, window: int) -> Path:
     import matplotlib
     matplotlib.use("Agg")
@@ -58,10 +62,10 @@ def plot_success(runs: dict[str, dict], out: Path, window: int) -> Path:
 
     fig, ax = plt.subplots(figsize=(9, 4.8))
     for (label, seeds), color in zip(runs.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10):
-        for seed, cols in seeds.items():
+        for (seed, cols), style in zip(seeds.items(), SEED_STYLES * 10):
             steps = cols["env_steps"]
             name = label if len(seeds) == 1 else f"{label} seed {seed}"
-            ax.plot(steps, smoothed_success(cols, window), color=color, label=name, lw=1.4)
+            ax.plot(steps, smoothed_success(cols, window), color=color, ls=style, label=name, lw=1.4)
             switches = np.nonzero(np.diff(cols["stage"]) != 0)[0] + 1
             for i in switches:
                 ax.axvline(steps[i], color=color, lw=0.6, ls=":", alpha=0.7)
@@ -90,9 +94,9 @@ def plot_reward_terms(runs: dict[str, dict], out: Path, window: int) -> Path:
     fig, axes = plt.subplots(rows_n, cols_n, figsize=(14, 3 * rows_n), squeeze=False)
     for ax, term in zip(axes.flat, TERMS):
         for (label, seeds), color in zip(runs.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10):
-            for seed, cols in seeds.items():
+            for (seed, cols), style in zip(seeds.items(), SEED_STYLES * 10):
                 y = trailing_mean(np.nan_to_num(cols[f"reward_{term}"]), window)
-                ax.plot(cols["env_steps"], y, color=color, lw=1, label=label if len(seeds) == 1 else f"{label} s{seed}")
+                ax.plot(cols["env_steps"], y, color=color, ls=style, lw=1, label=label if len(seeds) == 1 else f"{label} s{seed}")
         ax.set_title(term, fontsize=10)
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(TERMS):]:

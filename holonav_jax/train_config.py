@@ -132,11 +132,6 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
     for name in ("num_seeds", "total_steps", "num_envs", "updates_per_chunk", "checkpoint_every", "keep_checkpoints"):
         if getattr(cfg, name) < 1:
             _fail(name, f"must be >= 1, got {getattr(cfg, name)}")
-    if cfg.num_seeds > 1:
-        # Known bug: with S > 1 compiling the seed-stacked rollout blocks inside XLA (0 % CPU) on this CPU
-        # build, with vmap or lax.map over the seeds (experiments/repro_num_seeds_hang.py); refused rather
-        # than hanging until it is found. Train seeds one after another.
-        _fail("num_seeds", "values > 1 hang inside XLA in this version (known bug); run one seed per process")
     p, n, c = cfg.ppo, cfg.network, cfg.curriculum
     if cfg.num_envs % device_count:
         _fail("num_envs", f"{cfg.num_envs} is not divisible by the {device_count} devices")

@@ -71,7 +71,7 @@ def _local_env_ids(cfg: TrainConfig, device_index) -> jax.Array:
 
 
 def init_seed(prog: Program, key: jax.Array, stages, stage: jax.Array) -> TrainState:
-    """One seed's initial state (all environments, unsharded). Jittable; vmapped over seeds. The stage
+    """One seed's initial state (all environments, unsharded). Jittable; mapped over seeds by `make_init`. The stage
     table and stage are arguments, not constants: XLA would otherwise constant-fold map generation."""
     cfg, env = prog.cfg, prog.env
     k_pool, k_net, k_env, key = jax.random.split(key, 4)
@@ -160,7 +160,12 @@ def make_init(prog: Program):
     """`keys[S] -> TrainState` stacked over seeds (jitted), placed with its shardings."""
     stages = env_lib.stage_table(prog.env.config)
     stage = jnp.int32(prog.cfg.curriculum.start_stage)
-    per_seed = jax.vmap(lambda k, table, st: init_seed(prog, k, table, st), in_axes=(0, None, None))
+    # lax.map, not vmap: under vmap the orthogonal initialiser's QR becomes a batched LAPACK call, and on
+    # jaxlib 0.10.2's CPU backend two batched QRs running at once can deadlock the intra-op thread pool
+    # (each waits in ParallelBatchMap for work queued behind the other; experiments/repro_num_seeds_hang.py).
+    def per_seed(keys, table, st):
+        return jax.lax.map(lambda k: init_seed(prog, k, table, st), keys)
+
     abstract = jax.eval_shape(per_seed, jax.random.split(jax.random.PRNGKey(0), 1), stages, stage)
     jitted = jax.jit(per_seed, out_shardings=jax.tree_util.tree_map(lambda s: NamedSharding(prog.mesh, s),
                                                                      state_specs(abstract)))

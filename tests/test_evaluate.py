@@ -7,7 +7,8 @@ import csv
 import numpy as np
 import pytest
 
-from holonav_jax import evaluate, scenarios
+from holonav_jax import cli, evaluate, scenarios
+from holonav_jax.train_config import TrainConfig
 
 STEPS = 200
 EMPTY = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
@@ -85,6 +86,19 @@ def test_bad_input_exits_2_naming_it(args, name, capsys, tmp_path):
     assert evaluate.main([*args, f"out={tmp_path / 'x'}"]) == 2
     assert name in capsys.readouterr().err
     assert not (tmp_path / "x").exists()  # nothing heavy ran, nothing was written
+
+
+@pytest.mark.parametrize("suffix, message", [("@7", "seeds 3..4"), ("@two", "seed number")])
+def test_a_seed_the_run_did_not_train_exits_2(suffix, message, capsys, tmp_path):
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.yaml").write_text(cli.to_yaml(TrainConfig(seed=3, num_seeds=2)))
+    assert evaluate.split_run_seed(f"{run}@4") == (run, 4)
+    evaluate.check_planner(f"{run}@4")  # a seed it trained passes
+    assert evaluate.main([f"planners={run}{suffix}", f"out={tmp_path / 'x'}"]) == 2
+    err = capsys.readouterr().err
+    assert "planners" in err and message in err
+    assert not (tmp_path / "x").exists()
 
 
 def test_bar_charts_accept_intervals_that_round_past_the_mean(tmp_path):

@@ -95,11 +95,6 @@ def test_without_success_the_stage_stays_and_the_pool_refreshes_round_robin(tiny
     assert not reserved & set(np.asarray(new.rollout.env_state.level_id[0])[started].tolist())
 
 
-def test_several_seeds_are_refused_until_the_hang_is_fixed():
-    with pytest.raises(ValueError, match="num_seeds"):
-        validate(cli.parse(TrainConfig, ["num_seeds=2"]).with_env_resolved())
-
-
 def test_pool_reserve_must_fit_the_pool():
     with pytest.raises(ValueError, match="curriculum.refresh_levels"):
         validate(cli.parse(TrainConfig, ["curriculum.refresh_levels=4", "env.pool_size=16"]).with_env_resolved())
@@ -139,14 +134,16 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
 # ------------------------------------------------------------------------------------------ CLI end to end
 @pytest.fixture(scope="module")
 def cli_runs(tmp_path_factory, compile_cache):
-    """A straight 2-chunk run, a 1-chunk run resumed to 2 chunks, and the straight run on 2 devices."""
+    """A straight 2-chunk run, a 1-chunk run resumed to 2 chunks, the straight run on 2 devices, and the
+    straight run with 2 seeds in one program."""
     root = tmp_path_factory.mktemp("runs")
     base = [*TINY, f"runs_dir={root}"]
     straight = run_cli([*base, "name=straight", "total_steps=1024"], compile_cache)
     half = run_cli([*base, "name=half", "total_steps=512"], compile_cache)
     resumed = run_cli([f"resume={root / 'half'}", "total_steps=1024"], compile_cache)
     two = run_cli([*base, "name=two_devices", "total_steps=1024"], compile_cache, devices=2)
-    return root, {"straight": straight, "half": half, "resumed": resumed, "two_devices": two}
+    seeds = run_cli([*base, "name=two_seeds", "num_seeds=2", "total_steps=1024"], compile_cache)
+    return root, {"straight": straight, "half": half, "resumed": resumed, "two_devices": two, "two_seeds": seeds}
 
 
 def test_cli_writes_config_metrics_checkpoints(cli_runs):
@@ -172,6 +169,14 @@ def test_resumed_run_matches_the_uninterrupted_one_bit_for_bit(cli_runs):
     assert _without_timing(read_metrics(root / "half")) == _without_timing(read_metrics(root / "straight"))
 
 
+def _close(a: dict, b: dict, keys, rtol: float) -> bool:
+    for key in keys:
+        x, y = float(a[key] or "nan"), float(b[key] or "nan")
+        if not ((np.isnan(x) and np.isnan(y)) or abs(x - y) <= rtol * max(1.0, abs(x))):
+            return False
+    return True
+
+
 def test_two_devices_give_the_same_result_as_one(cli_runs):
     """The same per-environment random streams and (strided) minibatches however the environments are
     split; only the order of floating-point sums differs."""
@@ -180,9 +185,26 @@ def test_two_devices_give_the_same_result_as_one(cli_runs):
     for a, b in zip(one, two, strict=True):
         for key in ("episodes", "stage"):
             assert a[key] == b[key]
-        for key in ("success_rate", "collision_rate", "mean_return", "loss", "entropy", "reward_approach"):
-            x, y = float(a[key] or "nan"), float(b[key] or "nan")
-            assert (np.isnan(x) and np.isnan(y)) or abs(x - y) <= 1e-3 * max(1.0, abs(x)), (key, x, y)
+        assert _close(a, b, ("success_rate", "collision_rate", "mean_return", "loss", "entropy", "reward_approach"),
+                      1e-3), (a, b)
+
+
+def test_seeds_in_one_program_train_independently(cli_runs):
+    """`num_seeds=2` (seeds 0 and 1): seed 0 reproduces the one-seed run with the same seed (the seed
+    vmap changes only the rounding of batched ops), and seed 1 is a different run."""
+    root, procs = cli_runs
+    assert procs["two_seeds"].returncode == 0, procs["two_seeds"].stderr[-3000:]
+    rows = read_metrics(root / "two_seeds")
+    by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in (0, 1)}
+    straight = read_metrics(root / "straight")
+    assert [int(r["update"]) for r in by_seed[1]] == [1, 2, 3, 4]
+    keys = ("episodes", "success_rate", "collision_rate", "mean_return", "loss", "entropy", "reward_approach")
+    for a, b in zip(straight, by_seed[0], strict=True):
+        assert a["episodes"] == b["episodes"] and _close(a, b, keys, 1e-4), (a, b)
+    assert not all(_close(a, b, ("loss", "mean_return"), 1e-4) for a, b in zip(by_seed[0], by_seed[1]))
+    history = (root / "two_seeds" / "stage_history.csv").read_text().splitlines()
+    assert history[0].startswith("seed,")
+    assert (root / "two_seeds" / "checkpoints" / "4").is_dir()
 
 
 def test_existing_run_folder_is_not_overwritten(cli_runs, capsys):

@@ -12,7 +12,8 @@ interval, episodes), `results.md` (one table per scenario, like the paper's), `b
 poses with time stamps, obstacle tracks with start and end times).
 
 Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, acting with the mean
-action; `runs/x@S` picks seed S of a `num_seeds` run, default its first seed), `dwa` (ROS DWA semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults),
+action; `runs/x@S` picks seed S of a `num_seeds` run, default its first seed), `dwa` (ROS DWA
+semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults),
 `mppi` ("MPPI (MPC)") and `teb` ("TEB-like (JAX)"). Bad input (an unknown planner or scenario, a folder
 that is not a run) exits with status 2 and names it before anything heavy runs.
 """

@@ -96,7 +96,8 @@ def plot_reward_terms(runs: dict[str, dict], out: Path, window: int) -> Path:
         for (label, seeds), color in zip(runs.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10):
             for (seed, cols), style in zip(seeds.items(), SEED_STYLES * 10):
                 y = trailing_mean(np.nan_to_num(cols[f"reward_{term}"]), window)
-                ax.plot(cols["env_steps"], y, color=color, ls=style, lw=1, label=label if len(seeds) == 1 else f"{label} s{seed}")
+                name = label if len(seeds) == 1 else f"{label} s{seed}"
+                ax.plot(cols["env_steps"], y, color=color, ls=style, lw=1, label=name)
         ax.set_title(term, fontsize=10)
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(TERMS):]:

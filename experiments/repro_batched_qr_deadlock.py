@@ -44,17 +44,20 @@ def main() -> None:
     prog = trainer.make_program(cfg)
     stages, stage = env_lib.stage_table(prog.env.config), jnp.int32(1)
 
-    def one(key):
-        return trainer.init_seed(prog, key, stages, stage)
+    # The stage table and stage are arguments, not closed-over constants (XLA would constant-fold the
+    # map generation), as in `trainer.make_init`.
+    def init(keys, table, st):
+        def one(key):
+            return trainer.init_seed(prog, key, table, st)
+        return jax.vmap(one)(keys) if args.init == "vmap" else jax.lax.map(one, keys)
 
-    init = jax.jit(jax.vmap(one) if args.init == "vmap" else lambda keys: jax.lax.map(one, keys))
     keys = jax.vmap(jax.random.PRNGKey)(np.arange(args.seeds))
     # Dumps the Python stacks and exits if the init never returns.
     faulthandler.dump_traceback_later(args.timeout, exit=True)
     t = time.time()
-    compiled = init.lower(keys).compile()
+    compiled = jax.jit(init).lower(keys, stages, stage).compile()
     print(f"{args.init}: compiled in {time.time() - t:.1f} s; running...", flush=True)
-    jax.block_until_ready(compiled(keys))
+    jax.block_until_ready(compiled(keys, stages, stage))
     faulthandler.cancel_dump_traceback_later()
     print(f"{args.init}: initialised {args.seeds} seed(s) in {time.time() - t:.1f} s", flush=True)
     sys.exit(0)

@@ -4,7 +4,8 @@
 
 Writes `training_success.png` (the paper's training figure: success rate over environment steps, one
 line per run and seed, curriculum stage switches marked) and `reward_terms.png` (the mean of every
-reward term per step over time, one panel per term) into `--out`.
+reward term per step over time, one panel per term) into `--out`. One colour per run folder, or with
+`--color-by agent` per agent (several runs of one agent, e.g. seeds); one line style per seed.
 """
 
 from __future__ import annotations
@@ -33,6 +34,17 @@ def read_run(run_dir: Path) -> dict[int, dict[str, np.ndarray]]:
     return {s: {k: np.asarray(v) for k, v in cols.items()} for s, cols in by_seed.items()}
 
 
+def read_agent(run_dir: Path) -> int:
+    """The agent number (paper Table I) a run folder was trained as, from its config.yaml."""
+    from holonav_jax import cli
+    from holonav_jax.train_config import TrainConfig
+
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
+    return cli.from_yaml(TrainConfig, path.read_text()).agent
+
+
 def smoothed_success(cols: dict[str, np.ndarray], window: int) -> np.ndarray:
     """Success rate over the last `window` updates, weighted by the episodes each finished."""
     episodes = np.nan_to_num(cols["episodes"])
@@ -51,18 +63,36 @@ def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
     return total / count
 
 
-# One colour per run, one line style per seed of a run.
 SEED_STYLES = ["-", "--", "-.", (0, (1, 1))]
 
 
-def plot_success(runs: dict[str, dict], out: Path, window: int) -> Path:
+def line_styles(runs: dict[str, dict], groups: dict[str, object]) -> dict[tuple[str, int], tuple[str, object]]:
+    """(run label, seed) -> (colour, line style): one colour per group (a run, or an agent over several
+    runs), one line style per seed within the group, in order."""
+    import matplotlib.pyplot as plt
+
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colours = {g: palette[i % len(palette)] for i, g in enumerate(dict.fromkeys(groups[label] for label in runs))}
+    used: dict[object, int] = {}
+    styles = {}
+    for label, seeds in runs.items():
+        group = groups[label]
+        for seed in seeds:
+            styles[(label, seed)] = (colours[group], SEED_STYLES[used.get(group, 0) % len(SEED_STYLES)])
+            used[group] = used.get(group, 0) + 1
+    return styles
+
+
+def plot_success(runs: dict[str, dict], out: Path, window: int, styles: dict | None = None) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    styles = styles or line_styles(runs, {label: label for label in runs})
     fig, ax = plt.subplots(figsize=(9, 4.8))
-    for (label, seeds), color in zip(runs.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10):
-        for (seed, cols), style in zip(seeds.items(), SEED_STYLES * 10):
+    for label, seeds in runs.items():
+        for seed, cols in seeds.items():
+            color, style = styles[(label, seed)]
             steps = cols["env_steps"]
             name = label if len(seeds) == 1 else f"{label} seed {seed}"
             ax.plot(steps, smoothed_success(cols, window), color=color, ls=style, label=name, lw=1.4)
@@ -84,17 +114,19 @@ def plot_success(runs: dict[str, dict], out: Path, window: int) -> Path:
     return path
 
 
-def plot_reward_terms(runs: dict[str, dict], out: Path, window: int) -> Path:
+def plot_reward_terms(runs: dict[str, dict], out: Path, window: int, styles: dict | None = None) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    styles = styles or line_styles(runs, {label: label for label in runs})
     cols_n = 4
     rows_n = int(np.ceil(len(TERMS) / cols_n))
     fig, axes = plt.subplots(rows_n, cols_n, figsize=(14, 3 * rows_n), squeeze=False)
     for ax, term in zip(axes.flat, TERMS):
-        for (label, seeds), color in zip(runs.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10):
-            for (seed, cols), style in zip(seeds.items(), SEED_STYLES * 10):
+        for label, seeds in runs.items():
+            for seed, cols in seeds.items():
+                color, style = styles[(label, seed)]
                 y = trailing_mean(np.nan_to_num(cols[f"reward_{term}"]), window)
                 name = label if len(seeds) == 1 else f"{label} s{seed}"
                 ax.plot(cols["env_steps"], y, color=color, ls=style, lw=1, label=name)
@@ -138,15 +170,20 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=".", help="folder for the PNGs")
     ap.add_argument("--smooth", type=int, default=10, help="updates in the smoothing window")
     ap.add_argument("--summary", action="store_true", help="also print when each stage was reached (markdown)")
+    ap.add_argument("--color-by", choices=("run", "agent"), default="run",
+                    help="one colour per run folder, or per agent (runs of one agent share it)")
     args = ap.parse_args(argv)
     try:
         runs = {Path(r).name: read_run(Path(r)) for r in args.runs}
+        groups = {Path(r).name: (read_agent(Path(r)) if args.color_by == "agent" else Path(r).name)
+                  for r in args.runs}
     except FileNotFoundError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    for path in (plot_success(runs, out, args.smooth), plot_reward_terms(runs, out, args.smooth)):
+    styles = line_styles(runs, groups)
+    for path in (plot_success(runs, out, args.smooth, styles), plot_reward_terms(runs, out, args.smooth, styles)):
         print(f"wrote {path}")
     if args.summary:
         print(summary_table(runs, args.smooth))

@@ -258,3 +258,12 @@ def test_summary_table_reports_when_each_stage_started():
             "episodes": np.array([10.0, 10.0, 10.0, 10.0]), "success_rate": np.array([0.0, 1.0, 0.5, 0.5])}
     table = plots.summary_table({"run": {0: cols}}, window=2)
     assert "| run | 0 | 0 | 200 | 400 | 0.50 |" in table
+
+
+def test_line_styles_give_one_colour_per_group_and_a_style_per_seed():
+    from holonav_jax import plots
+    runs = {"a1": {0: {}}, "a1_more": {1: {}, 2: {}}, "a2": {0: {}}}
+    styles = plots.line_styles(runs, {"a1": 1, "a1_more": 1, "a2": 2})
+    assert styles[("a1", 0)][0] == styles[("a1_more", 1)][0] == styles[("a1_more", 2)][0] != styles[("a2", 0)][0]
+    assert [styles[k][1] for k in [("a1", 0), ("a1_more", 1), ("a1_more", 2)]] == plots.SEED_STYLES[:3]
+    assert styles[("a2", 0)][1] == plots.SEED_STYLES[0]

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# The one GPU check of issue 4, prepared for the device machine (NOT YET RUN: no GPU has been lent to
+# this project so far). It writes everything under $OUT (default gpu_check/):
+#   gpu.txt        the card, the driver, jax's version and devices
+#   tests.log      the GPU-relevant tests (the in-process ones run on the GPU; the CLI tests force CPU)
+#   bench_gpu.md   bench_train.py with preset=gpu (target >= 1,000,000 env-steps/s on one H100)
+#   bench_cpu.md   bench_train.py with the default (CPU) preset on the same GPU, for scale
+#
+# The device image has jax (CUDA), flax, optax, chex, orbax, matplotlib, tqdm, pytest and hypothesis,
+# but no omegaconf, and it cannot reach the network. Once, here:
+#   echo /.whl/ >> .git/info/exclude
+#   python3 -m pip download --no-deps --only-binary=:all: -d .whl omegaconf==2.4.0   # needs only PyYAML
+# then run with the device tool, carry [".whl"], e.g. timeout 540:
+#   bash experiments/gpu_check.sh
+set -uo pipefail
+OUT=${OUT:-gpu_check}
+mkdir -p "$OUT"
+export PYTHONUNBUFFERED=1
+if compgen -G ".whl/*.whl" >/dev/null; then
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl || exit 1
+    export PYTHONPATH=/tmp/site
+fi
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
+
+{ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
+  python3 -c "import jax; print('jax', jax.__version__, jax.devices())"; } 2>&1 | tee "$OUT/gpu.txt"
+
+# Correctness on the GPU first: laser, planner, environment, PPO maths, learning (in-process tests).
+timeout 300 python3 -m pytest -q -x tests/test_lidar.py tests/test_planner.py tests/test_env.py \
+    tests/test_ppo.py tests/test_learning.py 2>&1 | tee "$OUT/tests.log"
+
+timeout 240 python3 experiments/bench_train.py preset=gpu --chunks 3 2>&1 | tee "$OUT/bench_gpu.md"
+timeout 120 python3 experiments/bench_train.py --chunks 3 2>&1 | tee "$OUT/bench_cpu.md"

@@ -112,6 +112,10 @@ class RewardConfig:
     follow_plan_heading: bool = True
     follow_plan_heading_points: int = 5  # plan points (0.1 m apart) ahead of the closest one
     approach_plan: float = 0.2  # paper: + approach_plan * (decrease of the distance to the plan)
+    # Option, off by default (the paper measures the goal distance in a straight line): measure the
+    # approach term's distance along the global planner's cost-to-go field on the known map instead, so
+    # that driving into a dead end that is closer to the goal in a straight line pays nothing.
+    approach_geodesic: bool = False
     abrupt_turn: float = 1e-3  # paper: - abrupt_turn * |omega_t - omega_{t-1}|^4 (1/1000)
     # arena-rosnav applies the plan and smoothness terms only while the nearest obstacle is farther than
     # safe_distance + gate_margin; off by default (the paper does not say).

@@ -61,7 +61,7 @@ class EnvState(NamedTuple):
     crowd: CrowdState
     level_id: jax.Array  # int32 index into the level pool
     step: jax.Array  # int32 steps taken in this episode
-    goal_distance: jax.Array  # f32 metres to the goal (previous distance for the approach reward)
+    goal_distance: jax.Array  # f32 metres to the goal as the approach reward measures them (`_approach_distance`)
     plan: planner.PlanBuffer  # the global plan being followed (the level's, or re-traced after straying)
     plan_index: jax.Array  # int32 plan point closest to the robot (tracked within a window, see _track_plan)
     plan_distance: jax.Array  # f32 metres to that point (previous distance for the plan-approach reward)
@@ -230,6 +230,16 @@ class NavEnv:
         distance = jnp.where(replanned, jnp.hypot(*(plan.points[0] - pose[:2])), distance)
         return plan, index, distance, replanned
 
+    def _approach_distance(self, params: EnvParams, plan_field_at, pose: jax.Array, straight: jax.Array,
+                           previous: jax.Array) -> jax.Array:
+        """f32 metres to the goal as the approach reward measures them: `straight` (the paper), or with
+        `reward.approach_geodesic` along the planner's cost-to-go field on the known map; where that field
+        has no finite value around the robot (inside the inflation), `previous`, so the step pays nothing."""
+        cfg = self.config
+        along = planner.field_distance(plan_field_at, (cfg.map.size, cfg.map.size), pose[:2], cfg.map.resolution)
+        along = jnp.where(jnp.isfinite(along), along, previous)
+        return jnp.where(params.reward.approach_geodesic, along, straight)
+
     def _observe(self, params: EnvParams, level_id: jax.Array, scan: jax.Array, pose: jax.Array,
                  plan: planner.PlanBuffer, plan_index: jax.Array, plan_field_at) -> jax.Array:
         cfg = self.config
@@ -268,12 +278,13 @@ class NavEnv:
         scan = jnp.minimum(levels.start_scan[level_id], lidar.circle_ranges(start[0], start[1], dx, dy, crowd.circles()))
         scan = jnp.clip(scan, 0.0, cfg.laser.max_range)
         plan = planner.full_plan(levels.plan[level_id], levels.plan_length[level_id])
+        _, _, plan_field_at = self._lookups(params, level_id)
+        straight = jnp.hypot(goal[0] - start[0], goal[1] - start[1])
         state = EnvState(pose=start, velocity=jnp.zeros(2), crowd=crowd, level_id=level_id, step=jnp.int32(0),
-                         goal_distance=jnp.hypot(goal[0] - start[0], goal[1] - start[1]), plan=plan,
-                         plan_index=jnp.int32(0), plan_distance=self._track_plan(plan, start, 0)[1],
+                         goal_distance=self._approach_distance(params, plan_field_at, start, straight, straight),
+                         plan=plan, plan_index=jnp.int32(0), plan_distance=self._track_plan(plan, start, 0)[1],
                          episode_return=jnp.float32(0.0), path_length=jnp.float32(0.0),
                          collisions=jnp.int32(0), in_collision=jnp.asarray(False))
-        _, _, plan_field_at = self._lookups(params, level_id)
         return self._observe(params, level_id, scan, start, plan, state.plan_index, plan_field_at), state
 
     def step_env(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
@@ -307,7 +318,8 @@ class NavEnv:
         obs = self._observe(params, lid, scan, pose, plan, plan_index, plan_field_at)
         # A re-plan moves the plan to the robot: no plan-approach reward for that jump.
         prev_plan_distance = jnp.where(replanned, plan_distance, state.plan_distance)
-        terms = rewards.reward_terms(params.reward, state.goal_distance, goal_distance, success, collision,
+        approach_distance = self._approach_distance(params, plan_field_at, pose, goal_distance, state.goal_distance)
+        terms = rewards.reward_terms(params.reward, state.goal_distance, approach_distance, success, collision,
                                      jnp.minimum(static_clear, crowd_clear), prev_plan_distance, plan_distance,
                                      command, state.velocity[1],
                                      _plan_alignment(plan, plan_index, pose, goal, params.reward.follow_plan_heading_points))
@@ -316,7 +328,7 @@ class NavEnv:
         terminated = success | (collision & ~params.eval_mode)
         truncated = (step >= params.max_steps) & ~terminated
         next_state = EnvState(pose=pose, velocity=command, crowd=crowd, level_id=lid, step=step,
-                              goal_distance=goal_distance, plan=plan, plan_index=plan_index,
+                              goal_distance=approach_distance, plan=plan, plan_index=plan_index,
                               plan_distance=plan_distance,
                               episode_return=state.episode_return + reward,
                               path_length=state.path_length + jnp.hypot(pose[0] - state.pose[0], pose[1] - state.pose[1]),

@@ -142,6 +142,21 @@ def centre_of(rc: jax.Array, resolution: float) -> jax.Array:
     return (jnp.asarray(rc)[..., ::-1].astype(jnp.float32) + 0.5) * resolution
 
 
+def field_distance(field_at, shape: tuple[int, int], xy: jax.Array, resolution: float) -> jax.Array:
+    """f32 metres from point `xy` to the field's goal along a cost-to-go field (`field_at(r, c)` gives a
+    cell's value): the least, over the 3x3 cells around `xy`'s cell, of the cell's value plus the straight
+    distance from `xy` to its centre. Continuous in `xy` (a per-cell lookup would move in 0.1 m steps);
+    `inf` when all nine cells are `inf`."""
+    rc = cell_of(xy, resolution)
+    offsets = jnp.stack(jnp.meshgrid(jnp.arange(-1, 2), jnp.arange(-1, 2), indexing="ij"), -1).reshape(-1, 2)
+    cells = rc + offsets
+    inside = jnp.all((cells >= 0) & (cells < jnp.asarray(shape)), axis=-1)
+    cells = jnp.clip(cells, 0, jnp.asarray(shape) - 1)
+    values = jax.vmap(lambda c: field_at(c[0], c[1]))(cells)
+    hop = jnp.linalg.norm(centre_of(cells, resolution) - jnp.asarray(xy, jnp.float32), axis=-1)
+    return jnp.min(jnp.where(inside, values + hop, jnp.inf))
+
+
 def plan_field(known: jax.Array, resolution: float, goal_xy: jax.Array, robot_radius: float) -> jax.Array:
     """f32[H, W]: the global planner's cost-to-go (metres to `goal_xy`) on the `known` grid inflated by
     `robot_radius`; `inf` where the robot's centre cannot be or cannot reach the goal."""

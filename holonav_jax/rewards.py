@@ -31,13 +31,15 @@ class RewardParams(NamedTuple):
     follow_plan_heading: jax.Array  # bool
     follow_plan_heading_points: jax.Array  # int32
     approach_plan: jax.Array
+    approach_geodesic: jax.Array  # bool: the env measures the goal distance along the plan field
     abrupt_turn: jax.Array
     gate_near_obstacles: jax.Array  # bool
     gate_margin: jax.Array  # m
 
     @classmethod
     def from_config(cls, cfg: RewardConfig) -> "RewardParams":
-        dtypes = {"gate_near_obstacles": bool, "follow_plan_heading": bool, "follow_plan_heading_points": jnp.int32}
+        dtypes = {"gate_near_obstacles": bool, "follow_plan_heading": bool, "follow_plan_heading_points": jnp.int32,
+                  "approach_geodesic": bool}
         return cls(**{name: jnp.asarray(getattr(cfg, name), dtypes.get(name, jnp.float32)) for name in cls._fields})
 
 
@@ -51,7 +53,8 @@ def reward_terms(w: RewardParams, prev_goal_distance: jax.Array, goal_distance: 
     """Every reward term of one step (f32 scalars; their sum is the reward).
 
     Args:
-      prev_goal_distance, goal_distance: metres to the goal before and after the step.
+      prev_goal_distance, goal_distance: metres to the goal before and after the step (in a straight
+        line, or along the known map with `approach_geodesic`; the env measures them).
       success, collision: outcome of the step.
       nearest_obstacle: metres from the robot centre to the nearest static or dynamic obstacle.
       prev_plan_distance, plan_distance: metres to the nearest global-plan point before and after.

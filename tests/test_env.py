@@ -126,6 +126,38 @@ def test_reaching_the_goal_is_a_success(env7):
     assert float(info["reward_terms"]["goal"]) == 45.0
 
 
+def test_geodesic_approach_pays_for_progress_along_the_known_map():
+    """`reward.approach_geodesic`: the approach term's distance is the numpy Dijkstra field of the
+    inflated known map (plus the hop from the robot to a cell centre), before and after every step."""
+    env, params = holonav_jax.make(agent=2, stage=2, pool_size=2, **{"reward.approach_geodesic": True})
+    levels = jax.device_get(params.pool.levels)
+    _, state = env.reset(jax.random.PRNGKey(4), params)
+    lid = int(state.level_id)
+    assert np.array_equal(levels.known[lid], levels.occupied[lid])  # stage 2: `distance` is the known map's
+    res, w = env.config.map.resolution, params.reward
+    traversable = levels.distance[lid] > env.config.robot.radius
+    goal_rc = tuple(int(v) for v in np.floor(levels.goal[lid][::-1] / res))
+    field = oracles.dijkstra(traversable, goal_rc, res)
+    from tests.test_planner import _field_distance_oracle
+
+    step = jax.jit(env.step_env)
+    rng = np.random.default_rng(0)
+    before = _field_distance_oracle(field, np.asarray(state.pose[:2]), res)
+    assert float(state.goal_distance) == pytest.approx(before, abs=1e-4)
+    checked = 0
+    for t in range(60):
+        action = jnp.array([0.8, rng.uniform(-1.5, 1.5)])
+        _, state, _, terminated, _, info = step(jax.random.PRNGKey(t), state, action, params)
+        after = _field_distance_oracle(field, np.asarray(state.pose[:2]), res)
+        if not (math.isfinite(before) and math.isfinite(after)) or bool(terminated):
+            break
+        progress = before - after
+        want = (float(w.approach_closer) if progress > 0 else float(w.approach_farther)) * progress
+        assert float(info["reward_terms"]["approach"]) == pytest.approx(want, abs=1e-4)
+        before, checked = after, checked + 1
+    assert checked >= 10
+
+
 def test_truncation_auto_reset_and_final_observation(env7):
     env, params = env7
     params = params._replace(max_steps=jnp.int32(3))  # a number in params: no recompilation

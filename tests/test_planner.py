@@ -141,3 +141,44 @@ def test_remaining_length():
     path, length = _line_plan()
     assert float(planner.remaining_length(path, length, jnp.int32(3))) == pytest.approx(0.8, abs=1e-5)
     assert float(planner.remaining_length(path, length, jnp.int32(11))) == pytest.approx(0.0, abs=1e-6)
+
+
+def _field_distance_oracle(field: np.ndarray, xy, resolution: float) -> float:
+    """Least value + straight hop to the centre over the 3x3 cells around `xy`'s cell (numpy)."""
+    r0, c0 = int(xy[1] // resolution), int(xy[0] // resolution)
+    best = math.inf
+    for r in range(r0 - 1, r0 + 2):
+        for c in range(c0 - 1, c0 + 2):
+            if 0 <= r < field.shape[0] and 0 <= c < field.shape[1]:
+                hop = math.hypot((c + 0.5) * resolution - xy[0], (r + 0.5) * resolution - xy[1])
+                best = min(best, field[r, c] + hop)
+    return best
+
+
+def test_field_distance_matches_the_oracle_and_the_field_at_free_cell_centres():
+    rng = np.random.default_rng(3)
+    free = rng.random((30, 30)) > 0.2
+    goal = np.argwhere(free)[0]
+    field = oracles.dijkstra(free, tuple(goal), RES)
+    field_j = jnp.asarray(field, jnp.float32)
+    distance = jax.jit(lambda xy: planner.field_distance(lambda r, c: field_j[r, c], field.shape, xy, RES))
+    for xy in rng.uniform(0.0, 30 * RES, size=(200, 2)):
+        want = _field_distance_oracle(field, xy, RES)
+        got = float(distance(jnp.asarray(xy, jnp.float32)))
+        assert (math.isinf(got) and math.isinf(want)) or got == pytest.approx(want, abs=1e-5)
+    # On an open grid every cell's value is already the least over its neighbours plus the move.
+    open_field = oracles.dijkstra(np.ones((12, 12), bool), (2, 3), RES)
+    open_j = jnp.asarray(open_field, jnp.float32)
+    for r, c in [(2, 3), (7, 9), (11, 0)]:
+        centre = jnp.array([(c + 0.5) * RES, (r + 0.5) * RES])
+        got = float(planner.field_distance(lambda i, j: open_j[i, j], open_field.shape, centre, RES))
+        assert got == pytest.approx(open_field[r, c], abs=1e-5)
+
+
+def test_field_distance_is_inf_far_from_the_field():
+    field = np.full((10, 10), np.inf)
+    field[0, 0] = 0.0
+    field_j = jnp.asarray(field, jnp.float32)
+    assert math.isinf(float(planner.field_distance(lambda r, c: field_j[r, c], field.shape, jnp.array([0.55, 0.55]), RES)))
+    assert float(planner.field_distance(lambda r, c: field_j[r, c], field.shape, jnp.array([0.15, 0.15]), RES)) \
+        == pytest.approx(math.hypot(0.1, 0.1), abs=1e-6)

@@ -182,12 +182,18 @@ class Record(NamedTuple):
 
 def run_episodes(env, params, policy: Policy, scenario, episodes: int, max_steps: int):
     """Roll `episodes` episodes of `scenario` out with `policy`: (start poses [E, 3], Record)."""
-    import jax
-
     keys = scenarios_lib.episode_keys(scenario, episodes)
     levels = scenarios_lib.episode_levels(scenario, episodes)
+    return rollout_levels(env, params, policy, keys, levels, max_steps)
+
+
+def rollout_levels(env, params, policy: Policy, keys, levels, max_steps: int):
+    """One episode per pool level in `levels` (int32[E]), crowds from `keys` ([E] PRNG keys), up to
+    `max_steps` steps, `policy` acting: (start poses [E, 3], Record) as numpy arrays."""
+    import jax
+
     ctx = policy.prepare(env, params)
-    start, rec = _rollout_fn(env, policy, episodes, max_steps)(keys, levels, ctx, params)
+    start, rec = _rollout_fn(env, policy, len(levels), max_steps)(keys, levels, ctx, params)
     return jax.device_get(start), jax.device_get(rec)
 
 

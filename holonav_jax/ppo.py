@@ -58,6 +58,7 @@ class PPOHyper(NamedTuple):
     clip_epsilon: jax.Array
     entropy_coef: jax.Array
     value_coef: jax.Array
+    reward_scale: jax.Array
 
     @classmethod
     def from_config(cls, cfg: PPOConfig) -> "PPOHyper":
@@ -102,7 +103,8 @@ def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvP
             keys[:, 1], rs.env_state, command, env_params)
         # Bootstrap a time-limit ending from the observation the episode ended on.
         _, _, _, final_value = network.apply(net_params, carry, info["final_observation"], jnp.zeros(num_envs, bool))
-        reward = reward + hp.gamma * jnp.where(truncated, final_value, 0.0)
+        # The learner sees scaled rewards (values are in those units); the logged returns stay raw.
+        reward = hp.reward_scale * reward + hp.gamma * jnp.where(truncated, final_value, 0.0)
         done = terminated | truncated
         transition = Transition(obs=rs.obs, start=rs.start, action=action, log_prob=log_prob, value=value,
                                 reward=reward, done=done)

@@ -173,9 +173,10 @@ class Progress:
         if use_bar:
             from tqdm import tqdm
             self.bar = tqdm(total=total_steps, initial=done_steps, unit="step", unit_scale=True, dynamic_ncols=True)
-        self.total, self.start = total_steps, time.perf_counter()
+        self.total, self.start, self.num_seeds = total_steps, time.perf_counter(), cfg.num_seeds
 
     def update(self, steps: int, done: int, rows: list[dict], steps_per_s: float) -> None:
+        """`steps`, `done`: env steps per seed (this chunk, so far); `steps_per_s`: of all seeds together."""
         stage = rows[-1]["stage"]  # (the last seed's, when there are several)
         episodes = sum(r["episodes"] for r in rows)
         success = sum(r["success_rate"] * r["episodes"] for r in rows if r["episodes"]) / max(episodes, 1)
@@ -183,7 +184,7 @@ class Progress:
             self.bar.set_postfix(stage=stage, success=f"{success:.2f}", sps=f"{steps_per_s:,.0f}")
             self.bar.update(steps)
         else:
-            eta = (self.total - done) / max(steps_per_s, 1e-9)
+            eta = (self.total - done) * self.num_seeds / max(steps_per_s, 1e-9)  # every seed has them left
             print(f"[train] {done:>12,}/{self.total:,} steps  stage {stage}  success {success:.2f}  "
                   f"{steps_per_s:,.0f} steps/s  ETA {eta / 60:.1f} min", flush=True)
 

@@ -46,6 +46,9 @@ class PPOConfig:
     epochs: int = 3  # arena
     num_minibatches: int = 4  # minibatches of whole environment sequences per epoch (arena's ~20 samples: too few)
     normalize_advantages: bool = True
+    # The rewards PPO learns from are multiplied by this (values and value loss are in scaled units;
+    # metrics.csv keeps the environment's rewards). 1 = arena's unscaled rewards.
+    reward_scale: float = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,6 +147,8 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("ppo.gamma/gae_lambda", f"need 0 < gamma <= 1 and 0 <= gae_lambda <= 1, got {p.gamma}, {p.gae_lambda}")
     if not p.learning_rate > 0:
         _fail("ppo.learning_rate", f"must be > 0, got {p.learning_rate}")
+    if not p.reward_scale > 0:
+        _fail("ppo.reward_scale", f"must be > 0, got {p.reward_scale}")
     if not p.clip_epsilon > 0 or not p.max_grad_norm > 0:
         _fail("ppo.clip_epsilon/max_grad_norm", "must be > 0")
     if len(n.scan_groups) != len(n.scan_channels) or not n.scan_groups:

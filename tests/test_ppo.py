@@ -100,6 +100,31 @@ def test_loss_at_the_old_policy(network):
     assert float(total) == pytest.approx(0.22 * 2.0 - 0.005 * want_entropy, rel=1e-4)
 
 
+def test_reward_scale_scales_the_learners_rewards_but_not_the_logged_returns():
+    import dataclasses
+
+    import holonav_jax
+
+    env, env_params = holonav_jax.make(agent=2, stage=1, pool_size=4, num_beams=36, episode_steps=8)
+    net_cfg = NetworkConfig(scan_groups=(4, 3), scan_channels=(4, 8), scan_features=8, joint_features=8,
+                            lstm_size=6, head_size=8)
+    net = networks.make_network(net_cfg, env.config)
+    ids = jnp.arange(6)
+    state = ppo.initial_rollout_state(env, env_params, net_cfg, jax.random.PRNGKey(0), ids)
+    params = net.init(jax.random.PRNGKey(1), state.carry, state.obs, state.start)
+    out = {}
+    for scale in (1.0, 0.25):
+        cfg = dataclasses.replace(PPOConfig(rollout_steps=12), reward_scale=scale)
+        out[scale] = jax.jit(lambda st, c=cfg: ppo.rollout(env, net, params, env_params, st, jax.random.PRNGKey(2),
+                                                           ids, c, ppo.PPOHyper.from_config(c)))(state)
+    (_, raw, _, raw_stats), (_, scaled, _, scaled_stats) = out[1.0], out[0.25]
+    np.testing.assert_array_equal(raw.action, scaled.action)  # the same trajectories
+    assert bool(raw.done.any()) and bool((~raw.done).any())
+    live = ~np.asarray(raw.done)
+    np.testing.assert_allclose(np.asarray(scaled.reward)[live], 0.25 * np.asarray(raw.reward)[live], rtol=1e-5, atol=1e-7)
+    assert float(scaled_stats["return_sum"]) == pytest.approx(float(raw_stats["return_sum"]), rel=1e-6)
+
+
 def test_gaussian_log_prob_matches_the_formula():
     x, mean, log_std = jnp.array([0.3, -1.0]), jnp.array([0.0, 0.5]), jnp.array([-0.5, 0.2])
     std = np.exp(np.asarray(log_std))

@@ -267,3 +267,14 @@ def test_line_styles_give_one_colour_per_group_and_a_style_per_seed():
     assert styles[("a1", 0)][0] == styles[("a1_more", 1)][0] == styles[("a1_more", 2)][0] != styles[("a2", 0)][0]
     assert [styles[k][1] for k in [("a1", 0), ("a1_more", 1), ("a1_more", 2)]] == plots.SEED_STYLES[:3]
     assert styles[("a2", 0)][1] == plots.SEED_STYLES[0]
+
+
+def test_progress_eta_counts_the_steps_of_every_seed(capsys):
+    import dataclasses
+    cfg = dataclasses.replace(TrainConfig(), num_seeds=2, progress="log")
+    progress = train.Progress(cfg, done_steps=0, total_steps=1_000_000)
+    rows = [{"stage": 2, "episodes": 10, "success_rate": 0.5}, {"stage": 2, "episodes": 10, "success_rate": 0.3}]
+    # 400k of 1M steps per seed done, 10k steps/s for both seeds together: 2 x 600k steps left = 2 min.
+    progress.update(100_000, 400_000, rows, steps_per_s=10_000.0)
+    line = capsys.readouterr().out
+    assert "400,000/1,000,000 steps" in line and "success 0.40" in line and "ETA 2.0 min" in line

@@ -18,8 +18,11 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import contextlib
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -194,6 +197,27 @@ class Progress:
 
 
 # ------------------------------------------------------------------------------------------ the loop
+@contextlib.contextmanager
+def stop_signals_interrupt():
+    """While inside, SIGTERM (`kill`, and what batch schedulers send before killing a job) and SIGINT
+    raise KeyboardInterrupt, as Ctrl-C does, so the loop saves a checkpoint and exits. SIGINT is set too
+    because shells start background jobs (`... &`) with it ignored. Python runs the handler between
+    bytecodes: a signal that arrives during a compiled chunk takes effect when the chunk returns."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
     import jax
     import numpy as np
@@ -232,35 +256,36 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
     progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update)
     chunks_since_save, status, warned_invalid = 0, 0, False
     try:
-        while done_updates < cfg.num_updates:
-            t0 = time.perf_counter()
-            new_state, metrics = chunk(state)
-            metrics = jax.device_get(metrics)
-            elapsed = time.perf_counter() - t0
-            if not np.all(metrics["finite"]):
-                bad = done_updates + 1 + int(np.argmin(np.all(metrics["finite"], axis=0)))
-                print(f"error: non-finite loss or parameters at update {bad}; stopped. The last good checkpoint "
-                      f"in {run_dir / CHECKPOINT_DIR} is intact (lower ppo.learning_rate?)", file=sys.stderr)
-                state = None  # never saved
-                return 1
-            if np.any(metrics["invalid_levels"]) and not warned_invalid:
-                print(f"warning: {int(np.max(metrics['invalid_levels']))} pool levels have no start reaching their goal "
-                      "after map.max_generation_attempts redraws (their episodes time out); the stage table asks "
-                      "for more than the map holds", file=sys.stderr)
-                warned_invalid = True
-            steps_per_s = cfg.num_seeds * steps_per_chunk / elapsed
-            rows = metric_rows(cfg, metrics, done_updates, steps_per_s)
-            metrics_log.append(rows)
-            stages_log.append(stage_rows(cfg, metrics, done_updates))
-            done_updates += cfg.updates_per_chunk
-            state = new_state
-            progress.update(steps_per_chunk, done_updates * cfg.steps_per_update, rows, steps_per_s)
-            chunks_since_save += 1
-            if chunks_since_save >= cfg.checkpoint_every:
-                store.save(done_updates, state)
-                chunks_since_save = 0
-    except KeyboardInterrupt:
-        print(f"\n[train] interrupted: saving update {done_updates}", file=sys.stderr)
+        with stop_signals_interrupt():
+            while done_updates < cfg.num_updates:
+                t0 = time.perf_counter()
+                new_state, metrics = chunk(state)
+                metrics = jax.device_get(metrics)
+                elapsed = time.perf_counter() - t0
+                if not np.all(metrics["finite"]):
+                    bad = done_updates + 1 + int(np.argmin(np.all(metrics["finite"], axis=0)))
+                    print(f"error: non-finite loss or parameters at update {bad}; stopped. The last good checkpoint "
+                          f"in {run_dir / CHECKPOINT_DIR} is intact (lower ppo.learning_rate?)", file=sys.stderr)
+                    state = None  # never saved
+                    return 1
+                if np.any(metrics["invalid_levels"]) and not warned_invalid:
+                    print(f"warning: {int(np.max(metrics['invalid_levels']))} pool levels have no start reaching their goal "
+                          "after map.max_generation_attempts redraws (their episodes time out); the stage table asks "
+                          "for more than the map holds", file=sys.stderr)
+                    warned_invalid = True
+                steps_per_s = cfg.num_seeds * steps_per_chunk / elapsed
+                rows = metric_rows(cfg, metrics, done_updates, steps_per_s)
+                metrics_log.append(rows)
+                stages_log.append(stage_rows(cfg, metrics, done_updates))
+                # One statement: a signal cannot land between the two, so a saved state has its update count.
+                state, done_updates = new_state, done_updates + cfg.updates_per_chunk
+                progress.update(steps_per_chunk, done_updates * cfg.steps_per_update, rows, steps_per_s)
+                chunks_since_save += 1
+                if chunks_since_save >= cfg.checkpoint_every:
+                    store.save(done_updates, state)
+                    chunks_since_save = 0
+    except KeyboardInterrupt as why:
+        print(f"\n[train] interrupted ({why or 'Ctrl-C'}): saving update {done_updates}", file=sys.stderr)
         status = 130
     finally:
         progress.close()

@@ -237,6 +237,36 @@ def test_non_finite_training_stops_without_saving(tmp_path, compile_cache):
     assert not list((tmp_path / "nan" / "checkpoints").glob("[0-9]*"))
 
 
+def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path, compile_cache):
+    """`kill` (SIGTERM) stops a run like Ctrl-C: exit 130 after saving the updates done so far, even when
+    the run was started as a background job (SIGINT ignored); the run then resumes from that checkpoint."""
+    import signal
+    import time
+
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1", JAX_COMPILATION_CACHE_DIR=compile_cache,
+               JAX_PLATFORMS="cpu")
+    proc = subprocess.Popen([sys.executable, "-m", "holonav_jax.train", *TINY, f"runs_dir={tmp_path}", "name=killed",
+                             "total_steps=100000000"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        for line in proc.stdout:  # wait until a chunk has finished
+            if "steps/s" in line:
+                break
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted (SIGTERM)" in err
+    saved = sorted(int(p.name) for p in (tmp_path / "killed" / "checkpoints").glob("[0-9]*"))
+    assert saved and saved[-1] >= 2
+    assert [int(r["update"]) for r in read_metrics(tmp_path / "killed")][-1] >= saved[-1]
+    resumed = run_cli([f"resume={tmp_path / 'killed'}", f"total_steps={(saved[-1] + 2) * 256}"], compile_cache)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"resumed {tmp_path / 'killed'} at update {saved[-1]}" in resumed.stdout
+
+
 def test_plots_draw_the_training_figures(cli_runs, tmp_path):
     from holonav_jax import plots
     root, _ = cli_runs

@@ -1,10 +1,16 @@
 """The curriculum as a jitted stage switch (paper: 7 stages, next stage at >= 80 % success).
 
-The stage is part of the training state (`EnvParams.stage`). After every update the episodes that
-finished in the current stage are added to a count; once at least `min_episodes` have finished, their
-success rate decides: >= `advance_success` moves to the next stage, <= `step_back_success` (when
-`step_back` is on) to the previous one, and the count restarts either way. A switch rebuilds the whole
-level pool for the new stage (the trainer also restarts every episode, since their levels are gone).
+The stage is part of the training state (`EnvParams.stage`). Each decision takes a fair sample: from
+every one of the N environments, its first k = ceil(`min_episodes` / N) episodes that *started* after
+the last decision (the rollout counts them, `ppo.rollout`). Once all N x k have finished, their success
+rate decides: >= `advance_success` moves to the next stage, <= `step_back_success` (when `step_back` is
+on) to the previous one, and the sample restarts either way. A switch rebuilds the whole level pool for
+the new stage (the trainer also restarts every episode, since their levels are gone).
+
+Why not simply the first `min_episodes` episodes to finish: after a switch every episode starts at
+once, and the first 200 of 512 to end are the short ones, mostly quick successes. With that rule (this
+project's until 2026-12-14) a run passed stages 3 and 4 two updates after entering them. An episode
+already running at a decision is left out for the same reason (the one in progress is biased long).
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ class CurriculumParams(NamedTuple):
 
 
 class CurriculumState(NamedTuple):
-    episodes: jax.Array  # int32 episodes finished in the current stage since the last decision
+    episodes: jax.Array  # int32 episodes of the current sample finished so far
     successes: jax.Array  # int32 of which reached the goal
 
 
@@ -41,15 +47,23 @@ def initial_state() -> CurriculumState:
     return CurriculumState(episodes=jnp.int32(0), successes=jnp.int32(0))
 
 
+def sample_quota(cfg: CurriculumParams, num_envs: int) -> jax.Array:
+    """int32 k: episodes each of the `num_envs` environments gives to a decision's sample."""
+    return ((cfg.min_episodes + num_envs - 1) // num_envs).astype(jnp.int32)
+
+
 def decide(state: CurriculumState, stage: jax.Array, episodes: jax.Array, successes: jax.Array,
-           cfg: CurriculumParams) -> tuple[CurriculumState, jax.Array]:
-    """Add one update's finished episodes; (new counts, stage for the next update). Jittable."""
+           cfg: CurriculumParams, num_envs: int) -> tuple[CurriculumState, jax.Array, jax.Array]:
+    """Add one update's sample episodes (`ppo.rollout`'s `sample_episodes` / `sample_successes` over
+    all `num_envs` environments); returns (new counts, stage for the next update, whether a decision was
+    made: the sample is complete and restarts). Jittable."""
     episodes = state.episodes + episodes.astype(jnp.int32)
     successes = state.successes + successes.astype(jnp.int32)
-    ready = episodes >= cfg.min_episodes
+    ready = episodes >= sample_quota(cfg, num_envs) * num_envs
     rate = successes / jnp.maximum(episodes, 1)
     up = ready & (rate >= cfg.advance_success) & (stage < NUM_STAGES)
     down = ready & cfg.step_back & (rate <= cfg.step_back_success) & (stage > 1)
     new_stage = jnp.where(up, stage + 1, jnp.where(down, stage - 1, stage)).astype(jnp.int32)
     keep = ~ready
-    return CurriculumState(episodes=jnp.where(keep, episodes, 0), successes=jnp.where(keep, successes, 0)), new_stage
+    return (CurriculumState(episodes=jnp.where(keep, episodes, 0), successes=jnp.where(keep, successes, 0)),
+            new_stage, ready)

@@ -36,6 +36,10 @@ class RolloutState(NamedTuple):
     obs: jax.Array  # f32[N, D] observation to act on next
     start: jax.Array  # bool[N]: `obs` is the first of its episode (the LSTM carry is reset before it)
     carry: LSTMCarry  # f32[N, H] x 2
+    # The curriculum's sample (see `curriculum`): does the running episode count, and how many of this
+    # environment's episodes the current decision has taken.
+    sample_armed: jax.Array  # bool[N]: the running episode started after the last curriculum decision
+    sampled: jax.Array  # int32[N]
 
 
 class Transition(NamedTuple):
@@ -79,15 +83,19 @@ def initial_rollout_state(env: NavEnv, env_params: EnvParams, net_config, key: j
                           env_ids: jax.Array) -> RolloutState:
     obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(env_keys(key, env_ids), env_params)
     return RolloutState(env_state=env_state, obs=obs, start=jnp.ones(env_ids.shape, bool),
-                        carry=networks.initial_carry(net_config, env_ids.shape))
+                        carry=networks.initial_carry(net_config, env_ids.shape),
+                        sample_armed=jnp.ones(env_ids.shape, bool), sampled=jnp.zeros(env_ids.shape, jnp.int32))
 
 
 def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvParams, state: RolloutState,
-            key: jax.Array, env_ids: jax.Array, cfg: PPOConfig,
-            hp: PPOHyper) -> tuple[RolloutState, Transition, jax.Array, dict[str, jax.Array]]:
+            key: jax.Array, env_ids: jax.Array, cfg: PPOConfig, hp: PPOHyper,
+            sample_quota: jax.Array | int = 1) -> tuple[RolloutState, Transition, jax.Array, dict[str, jax.Array]]:
     """T steps of every environment: (next state, transitions, V of the next observation, statistics).
 
-    `env_ids` (int32[N]) are the environments' global indices (their random streams)."""
+    `env_ids` (int32[N]) are the environments' global indices (their random streams). Besides every
+    finished episode, the statistics count the curriculum's sample (`sample_episodes`,
+    `sample_successes`): an environment's episodes that started after the last decision, up to
+    `sample_quota` per environment."""
     space = env.action_space(env_params)
     low, high = jnp.asarray(space.low), jnp.asarray(space.high)
     num_envs = state.obs.shape[0]
@@ -106,6 +114,7 @@ def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvP
         # The learner sees scaled rewards (values are in those units); the logged returns stay raw.
         reward = hp.reward_scale * reward + hp.gamma * jnp.where(truncated, final_value, 0.0)
         done = terminated | truncated
+        taken = done & rs.sample_armed & (rs.sampled < sample_quota)
         transition = Transition(obs=rs.obs, start=rs.start, action=action, log_prob=log_prob, value=value,
                                 reward=reward, done=done)
         stats = {
@@ -115,8 +124,11 @@ def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvP
             "length_sum": jnp.where(done, info["episode_length"], 0).sum(),
             **{f"reward_{t}": info["reward_terms"][t].sum() for t in TERMS},
             "replans": info["replanned"].sum(),
+            "sample_episodes": taken.sum(), "sample_successes": (taken & info["success"]).sum(),
         }
-        return RolloutState(env_state=env_state, obs=obs, start=done, carry=carry), (transition, stats)
+        next_rs = RolloutState(env_state=env_state, obs=obs, start=done, carry=carry,
+                               sample_armed=rs.sample_armed | done, sampled=rs.sampled + taken)
+        return next_rs, (transition, stats)
 
     state, (transitions, stats) = jax.lax.scan(one_step, state, jax.random.split(key, cfg.rollout_steps))
     _, _, _, last_value = network.apply(net_params, state.carry, state.obs, state.start)

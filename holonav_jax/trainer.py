@@ -96,8 +96,9 @@ def update(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Arr
     key, k_roll, k_epochs, k_pool = jax.random.split(ts.key, 4)
     env_ids = _local_env_ids(cfg, jax.lax.axis_index(ENV_AXIS))
 
+    quota = curriculum.sample_quota(ts.hyper.curriculum, cfg.num_envs)
     rollout, traj, last_value, stats = ppo.rollout(env, network, ts.params, ts.env_params, ts.rollout, k_roll,
-                                                   env_ids, cfg.ppo, ts.hyper.ppo)
+                                                   env_ids, cfg.ppo, ts.hyper.ppo, quota)
     advantages, targets = ppo.gae(traj.reward, traj.value, traj.done, last_value, ts.hyper.ppo.gamma,
                                   ts.hyper.ppo.gae_lambda)
     params, opt_state, losses = ppo.update_epochs(network, prog.optimizer, ts.params, ts.opt_state,
@@ -106,8 +107,12 @@ def update(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Arr
     stats = jax.lax.psum(stats, ENV_AXIS)
 
     stage = ts.env_params.stage
-    cur, next_stage = curriculum.decide(ts.curriculum, stage, stats["episodes"], stats["successes"],
-                                          ts.hyper.curriculum)
+    cur, next_stage, decided = curriculum.decide(ts.curriculum, stage, stats["sample_episodes"],
+                                                 stats["sample_successes"], ts.hyper.curriculum, cfg.num_envs)
+    # A new sample: episodes running now started before the decision and do not count; those that
+    # start with the next rollout (`start`) do.
+    rollout = rollout._replace(sample_armed=jnp.where(decided, rollout.start, rollout.sample_armed),
+                               sampled=jnp.where(decided, 0, rollout.sampled))
     env_params = ts.env_params
     if cfg.curriculum.refresh_levels:
         env_params = env_lib.refresh_pool(env, k_pool, env_params, cfg.curriculum.refresh_levels)

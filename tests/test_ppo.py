@@ -141,7 +141,9 @@ def test_to_command_spans_the_action_limits():
 # ------------------------------------------------------------------------------------------ curriculum
 def _decide(state, stage, episodes, successes, **cfg):
     params = curriculum.CurriculumParams.from_config(CurriculumConfig(min_episodes=100, **cfg))
-    return curriculum.decide(state, jnp.int32(stage), jnp.int32(episodes), jnp.int32(successes), params)
+    state, stage, _ = curriculum.decide(state, jnp.int32(stage), jnp.int32(episodes), jnp.int32(successes), params,
+                                        num_envs=10)
+    return state, stage
 
 
 def test_curriculum_waits_for_enough_episodes_then_decides_at_the_threshold():
@@ -153,6 +155,45 @@ def test_curriculum_waits_for_enough_episodes_then_decides_at_the_threshold():
     assert int(stage) == 2 and int(state.episodes) == 0
     _, stage = _decide(curriculum.initial_state(), 7, 500, 500)
     assert int(stage) == 7  # no stage after the last
+
+
+def test_curriculum_sample_is_a_whole_number_of_episodes_per_environment():
+    params = curriculum.CurriculumParams.from_config(CurriculumConfig(min_episodes=50))
+    assert int(curriculum.sample_quota(params, 16)) == 4 and int(curriculum.sample_quota(params, 512)) == 1
+    state, _, decided = curriculum.decide(curriculum.initial_state(), jnp.int32(1), jnp.int32(60), jnp.int32(60),
+                                          params, num_envs=16)
+    assert not bool(decided) and int(state.episodes) == 60  # 60 < 4 x 16
+    _, stage, decided = curriculum.decide(state, jnp.int32(1), jnp.int32(4), jnp.int32(4), params, num_envs=16)
+    assert bool(decided) and int(stage) == 2
+
+
+def test_rollout_samples_episodes_started_after_the_decision_up_to_the_quota():
+    """Oracle from the rollout's own `done` flags: an environment whose running episode began before the
+    decision (not armed) skips that episode's end, then gives its next `quota` episodes, no more."""
+    import holonav_jax
+
+    env, env_params = holonav_jax.make(agent=2, stage=1, pool_size=4, num_beams=36, episode_steps=5)
+    net_cfg = NetworkConfig(scan_groups=(4, 3), scan_channels=(4, 8), scan_features=8, joint_features=8,
+                            lstm_size=6, head_size=8)
+    net = networks.make_network(net_cfg, env.config)
+    ids = jnp.arange(6)
+    state = ppo.initial_rollout_state(env, env_params, net_cfg, jax.random.PRNGKey(0), ids)
+    armed0 = np.array([False, False, False, True, True, True])
+    state = state._replace(sample_armed=jnp.asarray(armed0))
+    params = net.init(jax.random.PRNGKey(1), state.carry, state.obs, state.start)
+    cfg, quota = PPOConfig(rollout_steps=23), 2
+    new, traj, _, stats = jax.jit(lambda st: ppo.rollout(env, net, params, env_params, st, jax.random.PRNGKey(2), ids,
+                                                         cfg, ppo.PPOHyper.from_config(cfg), quota))(state)
+    done = np.asarray(traj.done)
+    want = []
+    for e in range(6):
+        ends = int(done[:, e].sum())
+        want.append(min(quota, ends - (0 if armed0[e] else 1)) if ends else 0)
+    assert done.sum(0).min() >= 3  # every environment ended several episodes (5-step limit, 23 steps)
+    np.testing.assert_array_equal(np.asarray(new.sampled), np.maximum(want, 0))
+    assert int(stats["sample_episodes"]) == sum(max(w, 0) for w in want)
+    assert 0 <= int(stats["sample_successes"]) <= int(stats["sample_episodes"])
+    assert np.all(np.asarray(new.sample_armed))
 
 
 def test_curriculum_steps_back_only_when_enabled():

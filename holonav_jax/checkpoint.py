@@ -50,8 +50,12 @@ class Store:
         try:
             return self.manager.restore(step, args=ocp.args.StandardRestore(target))
         except Exception as err:  # noqa: BLE001 - orbax raises many kinds; all mean "unusable"
+            hint = ""
+            if "tree structures do not match" in str(err):
+                hint = ("; its training state has another structure: written by an older holonav_jax (the state "
+                        "gained fields on 2026-12-14) or another configuration. Its policy can still be evaluated")
             raise CheckpointError(f"checkpoint {self.directory / str(step)} cannot be restored "
-                                  f"({type(err).__name__}: {str(err).splitlines()[0][:300]})") from None
+                                  f"({type(err).__name__}: {str(err).splitlines()[0][:300]}){hint}") from None
 
     def restore_latest_params(self, abstract_params: Any, sharding: Any) -> Any:
         """Only the `params` entry of the latest checkpoint (what a policy needs), placed with `sharding`.

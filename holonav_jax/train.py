@@ -297,13 +297,27 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
     return status
 
 
+MAX_CPU_DEVICES = 32  # 512 arenas / 32 devices = 16 per device, one per default minibatch
+
+
+def cpu_device_count(cores: int) -> int:
+    """XLA CPU devices for `cores` cores: the largest power of two <= cores, at most MAX_CPU_DEVICES, so
+    the default 512 arenas and 16 minibatches split evenly (6 or 12 devices would not divide them)."""
+    count = 1
+    while count * 2 <= min(max(cores, 1), MAX_CPU_DEVICES):
+        count *= 2
+    return count
+
+
 def use_cpu_cores() -> None:
-    """One XLA CPU device per core, so the environments split over the cores: XLA runs the environment's
-    kernels single-threaded (measured: 2 devices double the steps per second on 2 cores). Only the host
-    (CPU) platform is affected; `XLA_FLAGS` that already set a device count win. Call before JAX starts."""
+    """About one XLA CPU device per core (`cpu_device_count`), so the environments split over the cores:
+    XLA runs the environment's kernels single-threaded (measured: 2 devices double the steps per second
+    on 2 cores). Only the host (CPU) platform is affected; `XLA_FLAGS` that already set a device count
+    win. Call before JAX starts."""
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={os.cpu_count() or 1}".strip()
+        count = cpu_device_count(os.cpu_count() or 1)
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={count}".strip()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -44,18 +44,23 @@ class PPOConfig:
     value_coef: float = 0.22  # arena
     max_grad_norm: float = 0.5  # arena
     epochs: int = 3  # arena
-    num_minibatches: int = 4  # minibatches of whole environment sequences per epoch (arena's ~20 samples: too few)
+    # Minibatches of whole environment sequences per epoch: 16 x 32 sequences x 64 steps = 2,048 samples
+    # (arena's ~20 were too few; with 4 of 8,192 no run passed curriculum stage 2 in 30 M steps: README).
+    num_minibatches: int = 16
     normalize_advantages: bool = True
     # The rewards PPO learns from are multiplied by this (values and value loss are in scaled units;
-    # metrics.csv keeps the environment's rewards). 1 = arena's unscaled rewards.
-    reward_scale: float = 1.0
+    # metrics.csv keeps the environment's rewards). 0.1 brings the paper's +45 / -50 returns near 1, so
+    # the value loss no longer dominates the shared LSTM's gradient (chosen, README "Training results").
+    reward_scale: float = 0.1
 
 
 @dataclasses.dataclass(frozen=True)
 class CurriculumConfig:
     start_stage: int = 1
     advance_success: float = 0.8  # paper / arena: next stage at >= 80 % success
-    min_episodes: int = 200  # episodes finished in the stage before a decision (then the count restarts)
+    # A decision waits for ceil(min_episodes / num_envs) episodes from every environment, started after the
+    # last decision (curriculum.py: a fair sample); 200 with 512 environments = one episode each.
+    min_episodes: int = 200
     step_back: bool = False  # arena's optional fall-back
     step_back_success: float = 0.6  # arena
     refresh_levels: int = 2  # pool levels replaced by fresh ones after every update, static
@@ -165,8 +170,8 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("curriculum.start_stage", f"must be in 1..{NUM_STAGES}, got {c.start_stage}")
     if not 0 < c.advance_success <= 1 or not 0 <= c.step_back_success < c.advance_success:
         _fail("curriculum.advance_success", "need 0 <= step_back_success < advance_success <= 1")
-    if c.min_episodes < 1:
-        _fail("curriculum.min_episodes", f"must be >= 1, got {c.min_episodes}")
+    if not 1 <= c.min_episodes <= 2**30:  # counted in int32 inside the program
+        _fail("curriculum.min_episodes", f"must be in 1..2**30, got {c.min_episodes}")
     if not 0 <= c.refresh_levels < cfg.env.pool_size:
         _fail("curriculum.refresh_levels", f"must be in 0..env.pool_size - 1, got {c.refresh_levels}")
     if cfg.pool_reserve() >= cfg.env.pool_size:

@@ -1,10 +1,12 @@
 """A real learning test: PPO-LSTM on stage 1 (empty 10 m map) gets from near 0 to clearly higher success.
 
-About 2 minutes on 2 CPU cores. The configuration is the default with a smaller batch per update
-(256 environments x 32 steps) and learning rate 1e-3, which learns stage 1 in ~0.5 M steps (measured
-curves in the issue note); the curriculum is held at stage 1. Thresholds were set from measured runs
-with wide margins: random actions succeed in ~3 % of stage-1 episodes; measured per chunk with the
-default reward: 0.03, 0.09, 0.20, 0.31, 0.39, 0.58 (0.02 ... 0.79 with the paper's follow-plan term).
+About 1 minute on 2 CPU cores. The configuration is the default with a smaller batch per update
+(256 environments x 32 steps, 4 minibatches of 2,048 samples as in the default) and learning rate 1e-3;
+the curriculum is held at stage 1. Thresholds were set from measured runs with wide margins: random
+actions succeed in ~3 % of stage-1 episodes. Measured on 2026-12-14 with the current defaults
+(reward_scale 0.1), per chunk of 2 updates: 0.0, 0.03, 0.13, 0.68, 0.91, 0.85, 0.78, 0.90, 0.94, 0.99,
+0.99, 0.97, ...; over updates 15-24: 0.99. (With unscaled rewards and chunks of 10 updates it was
+0.03, 0.09, 0.20, 0.31, 0.39, 0.58.)
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ from holonav_jax import cli, trainer
 from holonav_jax.train_config import TrainConfig, validate
 
 LEARN = ["agent=1", "num_envs=256", "ppo.rollout_steps=32", "ppo.num_minibatches=4", "ppo.learning_rate=1e-3",
-         "env.episode_steps=150", "env.pool_size=32", "curriculum.min_episodes=1000000000", "updates_per_chunk=10"]
-CHUNKS = 6  # 60 updates = 491,520 steps
+         "env.episode_steps=150", "env.pool_size=32", "curriculum.min_episodes=1000000000", "updates_per_chunk=2"]
+FINAL_AT_LEAST = 0.6  # success over the last 10 updates (measured 0.99)
+CHUNKS = 12  # 24 updates = 196,608 steps; chunks of 2 updates, so the first one is still near random
 
 
 def success_rate(metrics) -> float:
@@ -29,12 +32,15 @@ def test_stage_one_success_rises():
     prog = trainer.make_program(cfg)
     state = trainer.make_init(prog)(jax.vmap(jax.random.PRNGKey)(np.arange(1)))
     chunk = trainer.make_chunk(prog, state)
-    rates = []
-    for _ in range(CHUNKS):
+    rates, last = [], []
+    for i in range(CHUNKS):
         state, metrics = chunk(state)
         metrics = jax.device_get(metrics)
         assert np.all(metrics["finite"]) and np.all(metrics["stage"] == 1)
         rates.append(success_rate(metrics))
-    print("success per chunk of 10 updates:", [round(r, 3) for r in rates])
+        if i >= CHUNKS - 5:
+            last.append(metrics)
+    final = float(sum(np.sum(m["successes"]) for m in last) / max(sum(np.sum(m["episodes"]) for m in last), 1))
+    print("success per chunk of 2 updates:", [round(r, 3) for r in rates], "last 10 updates:", round(final, 3))
     assert rates[0] < 0.12  # near random at the start
-    assert rates[-1] > 0.25 and rates[-1] > 3 * rates[0]
+    assert final > FINAL_AT_LEAST and final > 3 * rates[0]

@@ -308,3 +308,10 @@ def test_progress_eta_counts_the_steps_of_every_seed(capsys):
     progress.update(100_000, 400_000, rows, steps_per_s=10_000.0)
     line = capsys.readouterr().out
     assert "400,000/1,000,000 steps" in line and "success 0.40" in line and "ETA 2.0 min" in line
+
+
+def test_cpu_device_count_splits_the_default_arenas_evenly():
+    counts = {cores: train.cpu_device_count(cores) for cores in (1, 2, 3, 6, 8, 12, 16, 64, 128)}
+    assert counts == {1: 1, 2: 2, 3: 2, 6: 4, 8: 8, 12: 8, 16: 16, 64: 32, 128: 32}
+    for devices in counts.values():  # the defaults validate on every one of them
+        validate(TrainConfig().with_env_resolved(), devices)

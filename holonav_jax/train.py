@@ -197,22 +197,34 @@ class Progress:
 
 
 # ------------------------------------------------------------------------------------------ the loop
+class StopRequest:
+    """The SIGINT / SIGTERM handler while the loop runs: the first signal asks the loop to stop at the next
+    chunk boundary (after the chunk in flight and any checkpoint being written, which an exception raised
+    inside orbax's threads would break); a second one interrupts at once."""
+
+    def __init__(self) -> None:
+        self.signal_name: str | None = None
+
+    def __call__(self, signum, frame) -> None:
+        if self.signal_name is not None:
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+        self.signal_name = signal.Signals(signum).name
+        print(f"\n[train] {self.signal_name}: stopping after the chunk in flight (send it again to stop at once)",
+              file=sys.stderr, flush=True)
+
+
 @contextlib.contextmanager
-def stop_signals_interrupt():
-    """While inside, SIGTERM (`kill`, and what batch schedulers send before killing a job) and SIGINT
-    raise KeyboardInterrupt, as Ctrl-C does, so the loop saves a checkpoint and exits. SIGINT is set too
-    because shells start background jobs (`... &`) with it ignored. Python runs the handler between
-    bytecodes: a signal that arrives during a compiled chunk takes effect when the chunk returns."""
+def stop_signals():
+    """Inside, SIGTERM (`kill`, and what batch schedulers send before killing a job) and SIGINT (Ctrl-C;
+    set too because shells start background jobs with SIGINT ignored) go to a `StopRequest`, which is
+    yielded. Outside the main thread nothing is installed."""
+    stop = StopRequest()
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield stop
         return
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield
+        yield stop
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -256,8 +268,10 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
     progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update)
     chunks_since_save, status, warned_invalid = 0, 0, False
     try:
-        with stop_signals_interrupt():
+        with stop_signals() as stop:
             while done_updates < cfg.num_updates:
+                if stop.signal_name:
+                    raise KeyboardInterrupt(stop.signal_name)
                 t0 = time.perf_counter()
                 new_state, metrics = chunk(state)
                 metrics = jax.device_get(metrics)
@@ -277,7 +291,6 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
                 rows = metric_rows(cfg, metrics, done_updates, steps_per_s)
                 metrics_log.append(rows)
                 stages_log.append(stage_rows(cfg, metrics, done_updates))
-                # One statement: a signal cannot land between the two, so a saved state has its update count.
                 state, done_updates = new_state, done_updates + cfg.updates_per_chunk
                 progress.update(steps_per_chunk, done_updates * cfg.steps_per_update, rows, steps_per_s)
                 chunks_since_save += 1

@@ -100,18 +100,25 @@ def test_loss_at_the_old_policy(network):
     assert float(total) == pytest.approx(0.22 * 2.0 - 0.005 * want_entropy, rel=1e-4)
 
 
-def test_reward_scale_scales_the_learners_rewards_but_not_the_logged_returns():
-    import dataclasses
-
+def _tiny_rollout_setup(episode_steps: int):
+    """A stage-1 env with short episodes, a tiny network and 6 environments: (env, env_params, net, ids,
+    rollout state, network params)."""
     import holonav_jax
 
-    env, env_params = holonav_jax.make(agent=2, stage=1, pool_size=4, num_beams=36, episode_steps=8)
+    env, env_params = holonav_jax.make(agent=2, stage=1, pool_size=4, num_beams=36, episode_steps=episode_steps)
     net_cfg = NetworkConfig(scan_groups=(4, 3), scan_channels=(4, 8), scan_features=8, joint_features=8,
                             lstm_size=6, head_size=8)
     net = networks.make_network(net_cfg, env.config)
     ids = jnp.arange(6)
     state = ppo.initial_rollout_state(env, env_params, net_cfg, jax.random.PRNGKey(0), ids)
     params = net.init(jax.random.PRNGKey(1), state.carry, state.obs, state.start)
+    return env, env_params, net, ids, state, params
+
+
+def test_reward_scale_scales_the_learners_rewards_but_not_the_logged_returns():
+    import dataclasses
+
+    env, env_params, net, ids, state, params = _tiny_rollout_setup(episode_steps=8)
     out = {}
     for scale in (1.0, 0.25):
         cfg = dataclasses.replace(PPOConfig(rollout_steps=12), reward_scale=scale)
@@ -170,17 +177,9 @@ def test_curriculum_sample_is_a_whole_number_of_episodes_per_environment():
 def test_rollout_samples_episodes_started_after_the_decision_up_to_the_quota():
     """Oracle from the rollout's own `done` flags: an environment whose running episode began before the
     decision (not armed) skips that episode's end, then gives its next `quota` episodes, no more."""
-    import holonav_jax
-
-    env, env_params = holonav_jax.make(agent=2, stage=1, pool_size=4, num_beams=36, episode_steps=5)
-    net_cfg = NetworkConfig(scan_groups=(4, 3), scan_channels=(4, 8), scan_features=8, joint_features=8,
-                            lstm_size=6, head_size=8)
-    net = networks.make_network(net_cfg, env.config)
-    ids = jnp.arange(6)
-    state = ppo.initial_rollout_state(env, env_params, net_cfg, jax.random.PRNGKey(0), ids)
+    env, env_params, net, ids, state, params = _tiny_rollout_setup(episode_steps=5)
     armed0 = np.array([False, False, False, True, True, True])
     state = state._replace(sample_armed=jnp.asarray(armed0))
-    params = net.init(jax.random.PRNGKey(1), state.carry, state.obs, state.start)
     cfg, quota = PPOConfig(rollout_steps=23), 2
     new, traj, _, stats = jax.jit(lambda st: ppo.rollout(env, net, params, env_params, st, jax.random.PRNGKey(2), ids,
                                                          cfg, ppo.PPOHyper.from_config(cfg), quota))(state)

@@ -239,14 +239,15 @@ def test_non_finite_training_stops_without_saving(tmp_path, compile_cache):
 
 def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path, compile_cache):
     """`kill` (SIGTERM) stops a run like Ctrl-C: exit 130 after saving the updates done so far, even when
-    the run was started as a background job (SIGINT ignored); the run then resumes from that checkpoint."""
+    the run was started as a background job (SIGINT ignored) and a checkpoint is written after every
+    chunk (a signal raising inside orbax's save broke it); the run then resumes from that checkpoint."""
     import signal
     import time
 
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1", JAX_COMPILATION_CACHE_DIR=compile_cache,
                JAX_PLATFORMS="cpu")
     proc = subprocess.Popen([sys.executable, "-m", "holonav_jax.train", *TINY, f"runs_dir={tmp_path}", "name=killed",
-                             "total_steps=100000000"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                             "total_steps=100000000", "checkpoint_every=1"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
         for line in proc.stdout:  # wait until a chunk has finished

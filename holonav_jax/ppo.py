@@ -201,10 +201,18 @@ def make_optimizer(cfg: PPOConfig, num_updates: int) -> optax.GradientTransforma
     return optax.inject_hyperparams(chain)(learning_rate=lr, max_grad_norm=cfg.max_grad_norm)
 
 
+def _per_device(tree: Any, axis_name: str) -> Any:
+    """`tree` marked as varying over `axis_name` inside shard_map (no data moves)."""
+    if hasattr(jax.lax, "pcast"):
+        return jax.lax.pcast(tree, axis_name, to="varying")
+    return jax.lax.pvary(tree, axis_name)  # older jax: the same operation under its former name
+
+
 def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation, net_params: Any, opt_state: Any,
                   initial_carry: LSTMCarry, transitions: Transition, advantages: jax.Array, targets: jax.Array,
                   key: jax.Array, cfg: PPOConfig, hp: PPOHyper, axis_name: str | None = None):
-    """`cfg.epochs` passes of minibatch updates: (params, optimizer state, mean loss parts).
+    """`cfg.epochs` passes of minibatch updates: (params, optimizer state, mean loss parts and mean
+    `grad_norm`, the global norm of the device-averaged gradient before clipping).
 
     Minibatch j holds the environments j, j + M, j + 2M, ... (M = num_minibatches), in a random order
     of minibatches every epoch. Strided sets split evenly over devices, so the update is the same
@@ -219,12 +227,20 @@ def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation,
         take_env = lambda x: jnp.take(x, idx, axis=1)  # [T, N, ...] -> [T, B, ...]
         batch = jax.tree_util.tree_map(take_env, transitions)
         mb_carry = jax.tree_util.tree_map(lambda x: x[idx], initial_carry)
-        (loss, parts), grads = grad_fn(params, mb_carry, batch, take_env(advantages), take_env(targets))
-        if axis_name is not None:
+        if axis_name is None:
+            (loss, parts), grads = grad_fn(params, mb_carry, batch, take_env(advantages), take_env(targets))
+        else:
+            # Differentiate with respect to a per-device ("varying") copy of the replicated parameters and
+            # average once. Differentiating the replicated parameters themselves makes shard_map sum the
+            # devices' gradients (the transpose of its implicit broadcast), and inside the LSTM's scan it
+            # does so at every step: the gradient came out num_devices times too large, and the update
+            # spent half its time in those all-reduces.
+            local = _per_device(params, axis_name)
+            (loss, parts), grads = grad_fn(local, mb_carry, batch, take_env(advantages), take_env(targets))
             grads = jax.lax.pmean(grads, axis_name)
         updates, opt = optimizer.update(grads, opt, params)
         params = optax.apply_updates(params, updates)
-        return (params, opt), {"loss": loss, **parts}
+        return (params, opt), {"loss": loss, **parts, "grad_norm": optax.global_norm(grads)}
 
     def epoch(carry, epoch_key):
         return jax.lax.scan(minibatch_step, carry, members[jax.random.permutation(epoch_key, cfg.num_minibatches)])

@@ -39,7 +39,8 @@ METRIC_COLUMNS = (
     ["seed", "update", "env_steps", "stage", "episodes", "success_rate", "collision_rate", "timeout_rate",
      "mean_return", "mean_length"]
     + [f"reward_{t}" for t in TERMS]
-    + ["replans_per_step", "loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "steps_per_s"])
+    + ["replans_per_step", "loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm",
+       "steps_per_s"])
 
 
 def usage() -> str:
@@ -148,7 +149,8 @@ def metric_rows(cfg: TrainConfig, metrics: dict[str, Any], first_update: int, st
                 "mean_return": _per_episode(episodes, m["return_sum"]), "mean_length": _per_episode(episodes, m["length_sum"]),
                 **{f"reward_{t}": m[f"reward_{t}"] / steps for t in TERMS},
                 "replans_per_step": m["replans"] / steps,
-                **{name: m[name] for name in ("loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")},
+                **{name: m[name] for name in ("loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction",
+                                             "grad_norm")},
                 "steps_per_s": steps_per_s})
     return rows
 

@@ -179,13 +179,15 @@ def _close(a: dict, b: dict, keys, rtol: float) -> bool:
 
 def test_two_devices_give_the_same_result_as_one(cli_runs):
     """The same per-environment random streams and (strided) minibatches however the environments are
-    split; only the order of floating-point sums differs."""
+    split; only the order of floating-point sums differs. `grad_norm` checks that the gradients are
+    averaged over the devices, not summed (Adam alone would hide a constant factor)."""
     root, _ = cli_runs
     one, two = read_metrics(root / "straight"), read_metrics(root / "two_devices")
     for a, b in zip(one, two, strict=True):
         for key in ("episodes", "stage"):
             assert a[key] == b[key]
-        assert _close(a, b, ("success_rate", "collision_rate", "mean_return", "loss", "entropy", "reward_approach"),
+        assert _close(a, b, ("success_rate", "collision_rate", "mean_return", "loss", "entropy", "reward_approach",
+                                "grad_norm"),
                       1e-3), (a, b)
 
 

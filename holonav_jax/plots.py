@@ -3,8 +3,9 @@
     python -m holonav_jax.plots runs/agent1_seed0 runs/agent2_seed0 [--out figures/] [--smooth 10]
 
 Writes `training_success.png` (the paper's training figure: success rate over environment steps, one
-line per run and seed, curriculum stage switches marked) and `reward_terms.png` (the mean of every
-reward term per step over time, one panel per term) into `--out`. One colour per run folder, or with
+line per run and seed, curriculum stage switches marked), `training_stage.png` (the curriculum stage over
+environment steps, one step line per run and seed: who gets where first) and `reward_terms.png` (the mean
+of every reward term per step over time, one panel per term) into `--out`. One colour per run folder, or with
 `--color-by agent` per agent (several runs of one agent, e.g. seeds); one line style per seed.
 """
 
@@ -63,7 +64,16 @@ def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
     return total / count
 
 
+def stage_curve(cols: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps, stage) as a step function from env step 0, for `drawstyle="steps-pre"`: the stage
+    between x[i-1] and x[i] is y[i]. A metrics row's env_steps count the steps after its update, so the
+    update trained in `stage[i]` covers the steps from `env_steps[i-1]` (0 for the first) to `env_steps[i]`."""
+    stage = cols["stage"]
+    return np.concatenate([[0.0], cols["env_steps"]]), np.concatenate([stage[:1], stage])
+
+
 SEED_STYLES = ["-", "--", "-.", (0, (1, 1))]
+STAGE_LINE_SPREAD = 0.36  # total vertical spread of the stage lines (in stages), so equal stages stay visible
 
 
 def line_styles(runs: dict[str, dict], groups: dict[str, object]) -> dict[tuple[str, int], tuple[str, object]]:
@@ -109,6 +119,34 @@ def plot_success(runs: dict[str, dict], out: Path, window: int, styles: dict | N
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     path = out / "training_success.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_stage(runs: dict[str, dict], out: Path, styles: dict | None = None) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    styles = styles or line_styles(runs, {label: label for label in runs})
+    lines = [(label, seed, cols) for label, seeds in runs.items() for seed, cols in seeds.items()]
+    offsets = np.linspace(-0.5, 0.5, len(lines)) * STAGE_LINE_SPREAD if len(lines) > 1 else [0.0]
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    for (label, seed, cols), offset in zip(lines, offsets):
+        color, style = styles[(label, seed)]
+        x, y = stage_curve(cols)
+        name = label if len(runs[label]) == 1 else f"{label} seed {seed}"
+        ax.plot(x, y + offset, color=color, ls=style, lw=1.4, drawstyle="steps-pre", label=name)
+    stages = sorted({int(s) for _, _, cols in lines for s in cols["stage"]})
+    ax.set_yticks(range(stages[0], stages[-1] + 1))
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("curriculum stage")
+    ax.set_title("Curriculum stage (lines offset slightly so that equal stages stay apart)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right", ncol=2)
+    fig.tight_layout()
+    path = out / "training_stage.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -183,7 +221,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     styles = line_styles(runs, groups)
-    for path in (plot_success(runs, out, args.smooth, styles), plot_reward_terms(runs, out, args.smooth, styles)):
+    for path in (plot_success(runs, out, args.smooth, styles), plot_stage(runs, out, styles),
+                 plot_reward_terms(runs, out, args.smooth, styles)):
         print(f"wrote {path}")
     if args.summary:
         print(summary_table(runs, args.smooth))

@@ -274,7 +274,7 @@ def test_plots_draw_the_training_figures(cli_runs, tmp_path):
     from holonav_jax import plots
     root, _ = cli_runs
     assert plots.main([str(root / "straight"), str(root / "two_devices"), "--out", str(tmp_path)]) == 0
-    for name in ("training_success.png", "reward_terms.png"):
+    for name in ("training_success.png", "training_stage.png", "reward_terms.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert plots.main([str(tmp_path / "missing"), "--out", str(tmp_path)]) == 2
 
@@ -291,6 +291,16 @@ def test_summary_table_reports_when_each_stage_started():
             "episodes": np.array([10.0, 10.0, 10.0, 10.0]), "success_rate": np.array([0.0, 1.0, 0.5, 0.5])}
     table = plots.summary_table({"run": {0: cols}}, window=2)
     assert "| run | 0 | 0 | 200 | 400 | 0.50 |" in table
+
+
+def test_stage_curve_starts_each_stage_where_the_summary_table_says():
+    from holonav_jax import plots
+    cols = {"env_steps": np.array([100.0, 200.0, 300.0, 400.0]), "stage": np.array([1.0, 1.0, 2.0, 2.0])}
+    x, y = plots.stage_curve(cols)
+    np.testing.assert_array_equal(x, [0, 100, 200, 300, 400])
+    np.testing.assert_array_equal(y, [1, 1, 1, 2, 2])
+    # steps-pre: y[i] holds on (x[i-1], x[i]]; the first interval in stage 2 starts at 200, as in the table
+    assert x[np.nonzero(y == 2)[0][0] - 1] == 200
 
 
 def test_line_styles_give_one_colour_per_group_and_a_style_per_seed():

@@ -4,7 +4,8 @@
 
 Useful when planners were evaluated separately (e.g. the classic planners once, each new agent later):
 the scenarios' episodes are the same in every run as long as `episodes` and `max_steps` match (the
-episode counts are checked; `max_steps` is not recorded in results.csv, so keep it the same). Writes `results.csv`, `results.md` and `bars_<metric>.png` into `--out`.
+episode counts are checked; `max_steps` is not recorded in results.csv, so keep it the same). Writes
+`results.csv`, `results.md` and `bars_<metric>.png` into `--out`, and `episodes.csv` when every folder has one.
 """
 
 from __future__ import annotations
@@ -17,10 +18,14 @@ from pathlib import Path
 from holonav_jax import evaluate
 
 
+def read_csv(path: Path) -> list[dict]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
 def read_rows(folder: Path) -> list[dict]:
-    with (folder / "results.csv").open() as f:
-        return [{**r, "mean": float(r["mean"]), "ci_low": float(r["ci_low"]), "ci_high": float(r["ci_high"]),
-                 "episodes": int(r["episodes"])} for r in csv.DictReader(f)]
+    return [{**r, "mean": float(r["mean"]), "ci_low": float(r["ci_low"]), "ci_high": float(r["ci_high"]),
+             "episodes": int(r["episodes"])} for r in read_csv(folder / "results.csv")]
 
 
 def main(argv=None) -> int:
@@ -46,6 +51,11 @@ def main(argv=None) -> int:
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     evaluate.write_results(args.out, rows)
+    have_episodes = [(folder / "episodes.csv").is_file() for folder in args.folders]
+    if all(have_episodes):
+        evaluate.write_episodes(args.out, [r for folder in args.folders for r in read_csv(folder / "episodes.csv")])
+    elif any(have_episodes):
+        print("note: not every folder has episodes.csv (older evaluations wrote none); merged results.csv only")
     (args.out / "results.md").write_text(evaluate.markdown(rows, planners, scenario_names))
     evaluate.bar_charts(args.out, rows, planners, scenario_names)
     print(f"merged {len(planners)} planners x {len(scenario_names)} scenarios -> {args.out}")

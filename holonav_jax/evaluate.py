@@ -7,7 +7,8 @@ rising edge; an episode ends at the goal or the time limit). Success = goal reac
 limit with at most `max_collisions` collisions.
 
 Writes into `out` (default `eval_results/`): `results.csv` (planner, scenario, metric, mean, 95 %
-interval, episodes), `results.md` (one table per scenario, like the paper's), `bars_<metric>.png`, and
+interval, episodes), `episodes.csv` (every metric of every episode), `results.md` (one table per
+scenario, like the paper's), `bars_<metric>.png`, and
 `trajectories_<scenario>.png` (the first episode of every planner on the scenario's first map: robot
 poses with time stamps, obstacle tracks with start and end times).
 
@@ -23,6 +24,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import functools
+import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -39,6 +41,15 @@ METRICS = ("success", "collisions", "timeout", "path_length", "time_to_goal", "s
 RATES = ("success", "timeout")
 UNITS = {"path_length": "m", "time_to_goal": "s", "mean_abs_jerk": "m/s³", "mean_curvature": "1/m",
          "min_clearance": "m"}
+# The values each metric can take; its interval is clipped to them. Clearance goes negative inside a
+# pedestrian (it is measured from the robot's centre to the circle's edge).
+RANGES = {"success": (0.0, 1.0), "collisions": (0.0, math.inf), "timeout": (0.0, 1.0),
+          "path_length": (0.0, math.inf), "time_to_goal": (0.0, math.inf), "spl": (0.0, 1.0),
+          "mean_abs_jerk": (0.0, math.inf), "mean_curvature": (0.0, math.inf),
+          "min_clearance": (-math.inf, math.inf)}
+LEGEND = ("Means over episodes with 95 % intervals: rates with the Wilson interval [low, high]; other metrics "
+          "mean ± half the normal-approximation interval, or [low, high] where that interval was clipped to the "
+          "metric's range. Time to goal counts successful episodes only.")
 CLASSIC = ("dwa", "dwa_ros", "mppi", "teb")
 LABELS = {"dwa": "DWA", "dwa_ros": "DWA (ROS defaults)", "mppi": "MPPI (MPC)", "teb": "TEB-like (JAX)"}
 
@@ -258,18 +269,30 @@ def episode_table(start, rec: Record, geodesic, dt: float, max_collisions: int) 
 
 
 # ------------------------------------------------------------------------------------------ outputs
-def write_results(out: Path, rows: list[dict]) -> None:
-    tmp = out / "results.csv.tmp"
+def _write_csv(path: Path, columns: Sequence[str], rows: list[dict]) -> None:
+    """Write through a temporary file, so an interrupted write never leaves a half table."""
+    tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, ["planner", "scenario", "metric", "mean", "ci_low", "ci_high", "episodes"])
+        w = csv.DictWriter(f, list(columns))
         w.writeheader()
         w.writerows(rows)
-    tmp.replace(out / "results.csv")
+    tmp.replace(path)
+
+
+def write_results(out: Path, rows: list[dict]) -> None:
+    """`results.csv`: one row per planner, scenario and metric (mean, 95 % interval, episodes counted)."""
+    _write_csv(out / "results.csv", ["planner", "scenario", "metric", "mean", "ci_low", "ci_high", "episodes"],
+               rows)
+
+
+def write_episodes(out: Path, rows: list[dict]) -> None:
+    """`episodes.csv`: every metric of every episode (NaN where undefined), for statistics of your own."""
+    _write_csv(out / "episodes.csv", ["planner", "scenario", "episode", *METRICS], rows)
 
 
 def markdown(rows: list[dict], planners: list[str], scenario_names: list[str]) -> str:
     cell = {(r["planner"], r["scenario"], r["metric"]): r for r in rows}
-    lines = []
+    lines = [LEGEND, ""]
     for sc in scenario_names:
         lines += [f"### {sc}: {scenarios_lib.SCENARIOS[sc].description}", "",
                   "| planner | " + " | ".join(f"{m} ({UNITS[m]})" if m in UNITS else m for m in METRICS) + " |",
@@ -280,14 +303,21 @@ def markdown(rows: list[dict], planners: list[str], scenario_names: list[str]) -
                 r = cell[(p, sc, m)]
                 if r["episodes"] == 0 or not np.isfinite(r["mean"]):
                     vals.append("–")
-                elif m in RATES:  # the Wilson interval is asymmetric near 0 and 1: print its ends
+                elif not np.isfinite(r["ci_high"] - r["ci_low"]):  # one episode: no interval
+                    vals.append(f"{r['mean']:.2f}")
+                elif m in RATES or _asymmetric(r):  # Wilson, or clipped at the metric's bound: print the ends
                     vals.append(f"{r['mean']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}]")
                 else:
-                    half = (r["ci_high"] - r["ci_low"]) / 2
-                    vals.append(f"{r['mean']:.2f} ± {half:.2f}" if np.isfinite(half) else f"{r['mean']:.2f}")
+                    vals.append(f"{r['mean']:.2f} ± {(r['ci_high'] - r['ci_low']) / 2:.2f}")
             lines.append(f"| {p} | " + " | ".join(vals) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _asymmetric(row: dict) -> bool:
+    """Whether an interval is not centred on the mean (it was clipped to the metric's range)."""
+    below, above = row["mean"] - row["ci_low"], row["ci_high"] - row["mean"]
+    return not np.isclose(below, above, rtol=1e-6, atol=1e-9)
 
 
 def bar_charts(out: Path, rows: list[dict], planners: list[str], scenario_names: list[str]) -> None:
@@ -372,6 +402,7 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
+    episode_rows: list[dict] = []
     labels = [p.name for p in policies]
     bar = _progress(cfg, len(policies) * len(scenario_list))
     for scenario in scenario_list:
@@ -387,18 +418,21 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
             geodesic = geo[levels, cells[:, 0], cells[:, 1]]
             table = episode_table(start, rec, geodesic, env.config.robot.dt, cfg.max_collisions)
             for m in METRICS:
-                s = metrics_lib.summarize(table[m], rate=m in RATES)
+                s = metrics_lib.summarize(table[m], rate=m in RATES, bounds=RANGES[m])
                 rows.append({"planner": policy.name, "scenario": scenario.name, "metric": m, "mean": s.mean,
                              "ci_low": s.low, "ci_high": s.high, "episodes": s.count})
+            episode_rows += [{"planner": policy.name, "scenario": scenario.name, "episode": e,
+                              **{m: float(table[m][e]) for m in METRICS}} for e in range(cfg.episodes)]
             runs.append((policy.name, start, rec))
             bar(f"{policy.name} / {scenario.name}: success {np.mean(table['success']):.2f}")
         occupied = np.asarray(params.pool.levels.occupied[0])
         trajectory_figure(out, scenario, occupied, np.asarray(params.pool.levels.goal[0]), runs,
                           env.config.robot.dt)
     write_results(out, rows)
+    write_episodes(out, episode_rows)
     (out / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list]))
     bar_charts(out, rows, labels, [s.name for s in scenario_list])
-    log(f"[evaluate] wrote {out / 'results.csv'}, results.md, bars_*.png, trajectories_*.png")
+    log(f"[evaluate] wrote {out / 'results.csv'}, episodes.csv, results.md, bars_*.png, trajectories_*.png")
     return rows
 
 

@@ -15,7 +15,8 @@ Definitions (reference/baselines-metrics.md):
   over triples whose sides are all longer than `min_segment` (a robot standing still has no curvature);
 - minimum clearance over the episode.
 
-`summarize` gives the mean and a 95 % interval over episodes (Wilson for rates, normal otherwise).
+`summarize` gives the mean and a 95 % interval over episodes: Wilson for rates, otherwise the normal
+approximation clipped to the metric's range (an SPL interval never passes 1, a length never goes below 0).
 """
 
 from __future__ import annotations
@@ -112,8 +113,14 @@ def wilson_interval(successes: int, n: int) -> tuple[float, float]:
     return centre - half, centre + half
 
 
-def summarize(values: np.ndarray, rate: bool = False) -> Summary:
-    """Mean and 95 % interval over episodes, ignoring NaN (Wilson for 0/1 rates, normal otherwise)."""
+def summarize(values: np.ndarray, rate: bool = False,
+              bounds: tuple[float, float] = (-math.inf, math.inf)) -> Summary:
+    """Mean and 95 % interval over episodes, ignoring NaN.
+
+    Rates (0/1 values) get the Wilson interval. Other metrics get the normal approximation
+    mean +- 1.96 s / sqrt(n), clipped to `bounds` (the range the metric can take): near a bound, e.g. an
+    SPL of 0.98 over 30 episodes, the unclipped interval would claim values the metric cannot have.
+    """
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]
     n = len(v)
@@ -124,5 +131,5 @@ def summarize(values: np.ndarray, rate: bool = False) -> Summary:
         low, high = wilson_interval(int(round(v.sum())), n)
     else:
         half = _Z95 * float(v.std(ddof=1)) / math.sqrt(n) if n > 1 else math.nan
-        low, high = mean - half, mean + half
+        low, high = max(mean - half, bounds[0]), min(mean + half, bounds[1])
     return Summary(mean, low, high, n)

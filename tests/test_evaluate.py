@@ -7,7 +7,8 @@ import csv
 import numpy as np
 import pytest
 
-from holonav_jax import cli, evaluate, scenarios
+from experiments import merge_eval
+from holonav_jax import cli, evaluate, metrics, scenarios
 from holonav_jax.train_config import TrainConfig
 
 STEPS = 200
@@ -68,11 +69,43 @@ def test_cli_writes_results_table_and_figures(cli_out):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
 
 
+def test_episode_table_reproduces_the_summary_and_intervals_stay_in_range(cli_out):
+    out, _ = cli_out
+    episodes = _rows(out / "episodes.csv")
+    assert len(episodes) == 2 * 2 * 2  # planners x scenarios x episodes
+    for r in _rows(out / "results.csv"):
+        values = np.array([float(e[r["metric"]]) for e in episodes
+                           if e["planner"] == r["planner"] and e["scenario"] == r["scenario"]])
+        s = metrics.summarize(values, rate=r["metric"] in evaluate.RATES, bounds=evaluate.RANGES[r["metric"]])
+        assert int(r["episodes"]) == s.count
+        np.testing.assert_allclose([float(r[k]) for k in ("mean", "ci_low", "ci_high")], [s.mean, s.low, s.high],
+                                   rtol=1e-12, equal_nan=True)
+        lo, hi = evaluate.RANGES[r["metric"]]
+        if np.isfinite(float(r["ci_low"])):
+            assert lo <= float(r["ci_low"]) <= float(r["ci_high"]) <= hi
+
+
+def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path):
+    out, _ = cli_out
+    other = tmp_path / "other"  # the same evaluation under another planner name stands in for a second run
+    other.mkdir()
+    for name in ("results.csv", "episodes.csv"):
+        text = (out / name).read_text().replace("MPPI (MPC)", "MPPI copy").replace("DWA", "DWA copy")
+        (other / name).write_text(text)
+    merged = tmp_path / "merged"
+    assert merge_eval.main([str(out), str(other), "--out", str(merged)]) == 0
+    assert len(_rows(merged / "results.csv")) == 2 * len(_rows(out / "results.csv"))
+    assert len(_rows(merged / "episodes.csv")) == 2 * len(_rows(out / "episodes.csv"))
+    md = (merged / "results.md").read_text()
+    assert "| DWA copy |" in md and "| MPPI (MPC) |" in md
+
+
 def test_same_seeds_give_identical_numbers(cli_out, tmp_path):
     out, args = cli_out
     again = [a if not a.startswith("out=") else f"out={tmp_path}" for a in args]
     assert evaluate.main(again) == 0
     assert _rows(tmp_path / "results.csv") == _rows(out / "results.csv")
+    assert _rows(tmp_path / "episodes.csv") == _rows(out / "episodes.csv")
 
 
 @pytest.mark.parametrize("args, name", [

@@ -83,6 +83,20 @@ def test_wilson_and_normal_intervals():
     assert (r.low, r.high) == pytest.approx((0.4902, 0.9433), abs=1e-4)
 
 
+def test_normal_interval_is_clipped_to_the_metric_range():
+    spl = np.array([1.0] * 28 + [0.6, 0.5])  # mean 0.97, normal half-width 1.96 * 0.1149 / sqrt(30) = 0.0411
+    s = metrics.summarize(spl, bounds=(0.0, 1.0))
+    half = 1.959964 * np.std(spl, ddof=1) / math.sqrt(30)
+    assert s.mean + half > 1.0  # the unclipped interval would pass SPL's maximum ...
+    assert s.high == 1.0 and s.low == pytest.approx(s.mean - half, rel=1e-9)  # ... the clipped one stops there
+    lengths = np.array([0.0, 0.0, 0.0, 3.0])  # mean 0.75, half-width 1.47: would go below 0 m
+    s = metrics.summarize(lengths, bounds=(0.0, math.inf))
+    assert s.low == 0.0 and s.high == pytest.approx(0.75 + 1.959964 * 1.5 / 2, rel=1e-6)
+    inside = metrics.summarize(np.array([0.4, 0.5, 0.6]), bounds=(0.0, 1.0))  # far from the bounds: untouched
+    assert inside.high - inside.mean == pytest.approx(inside.mean - inside.low, rel=1e-9)
+    assert math.isnan(metrics.summarize(np.array([0.5]), bounds=(0.0, 1.0)).high)  # one value: no interval
+
+
 def test_metrics_vmap_over_episodes():
     eps = [_episode(np.stack([np.arange(6) * s, np.zeros(6)], 1), speeds=np.full(6, s / DT)) for s in (0.01, 0.02)]
     batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *eps)

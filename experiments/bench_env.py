@@ -20,7 +20,8 @@ if "--cpu-devices" in sys.argv:
 else:
     _n = str(os.cpu_count() or 1)
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={_n}").strip()
+    _flags = os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={_n}"
+    os.environ["XLA_FLAGS"] = _flags.strip()
 
 import argparse
 import json
@@ -54,7 +55,8 @@ def rollout_fn(env, params, num_envs: int, steps: int):
 
     # Each device steps its own slice of the environments (no communication inside the rollout).
     mesh = Mesh(jax.devices(), ("env",))
-    sharded = jax.shard_map(local_rollout, mesh=mesh, in_specs=(P("env"), P()), out_specs=(P("env"), P("env"), P("env")))
+    sharded = jax.shard_map(local_rollout, mesh=mesh, in_specs=(P("env"), P()),
+                            out_specs=(P("env"), P("env"), P("env")))
 
     @jax.jit
     def rollout(state, key):
@@ -98,7 +100,8 @@ def main() -> None:
     ap.add_argument("--json", help="also write the rows to this file")
     ap.add_argument("--cpu-devices", type=int, help="XLA CPU devices (default: one per core)")
     args = ap.parse_args()
-    print(f"# bench_env: jax {jax.__version__} on {jax.devices()[0].platform} ({platform.processor() or platform.machine()}, "
+    cpu = platform.processor() or platform.machine()
+    print(f"# bench_env: jax {jax.__version__} on {jax.devices()[0].platform} ({cpu}, "
           f"{jax.device_count()} device(s), {os.cpu_count()} cores); {args.steps} steps x {args.repeats} repeats")
     print("| agent | stage | N | env-steps/s (best) | median | compile s | max laser jumps |")
     print("|---|---|---|---|---|---|---|")

@@ -23,11 +23,11 @@ from holonav_jax import train
 
 train.use_cpu_cores()  # before JAX starts, as `python -m holonav_jax.train` does
 
-import jax
-import numpy as np
+import jax  # noqa: E402 (after use_cpu_cores)
+import numpy as np  # noqa: E402 (after use_cpu_cores)
 
-from holonav_jax import cli, ppo, trainer
-from holonav_jax.train_config import PRESETS, TrainConfig, validate
+from holonav_jax import cli, ppo, trainer  # noqa: E402 (after use_cpu_cores)
+from holonav_jax.train_config import PRESETS, TrainConfig, validate  # noqa: E402 (after use_cpu_cores)
 
 
 def main() -> None:
@@ -37,7 +37,8 @@ def main() -> None:
     ap.add_argument("--phases", action="store_true", help="also time the rollout alone (no update)")
     args = ap.parse_args()
     preset = next((a.split("=", 1)[1] for a in args.overrides if a.startswith("preset=")), "cpu")
-    cfg = validate(cli.parse(TrainConfig, args.overrides, defaults=PRESETS[preset]).with_env_resolved(), jax.device_count())
+    parsed = cli.parse(TrainConfig, args.overrides, defaults=PRESETS[preset])
+    cfg = validate(parsed.with_env_resolved(), jax.device_count())
     prog = trainer.make_program(cfg)
     t0 = time.perf_counter()
     state = jax.block_until_ready(trainer.make_init(prog)(jax.vmap(jax.random.PRNGKey)(np.arange(cfg.num_seeds))))
@@ -59,7 +60,8 @@ def main() -> None:
           f"minibatches, network scan {n.scan_groups}/{n.scan_channels} -> {n.scan_features}, lstm {n.lstm_size}")
     print("| what | env-steps/s (best) | median | compile s | init s |")
     print("|---|---|---|---|---|")
-    print(f"| train (rollout + update) | {max(rates):,.0f} | {statistics.median(rates):,.0f} | {compile_s:.1f} | {init_s:.1f} |")
+    print(f"| train (rollout + update) | {max(rates):,.0f} | {statistics.median(rates):,.0f} "
+          f"| {compile_s:.1f} | {init_s:.1f} |")
     if args.phases:
         print(f"| rollout only | {_rollout_rate(prog, state, args.chunks):,.0f} | | | |")
     sys.stdout.flush()

@@ -111,7 +111,8 @@ def main(argv=None) -> int:
         m = s[outcome]
         if m.any():
             print(f"| {outcome} | {int(m.sum())} | {s['straight'][m].mean():.2f} | {s['geodesic'][m].mean():.2f} | "
-                  f"{np.median(s['detour'][m]):.2f} | {s['mean_speed'][m].mean():.2f} | {s['slow_share'][m].mean():.2f} | "
+                  f"{np.median(s['detour'][m]):.2f} | {s['mean_speed'][m].mean():.2f} | "
+                  f"{s['slow_share'][m].mean():.2f} | "
                   f"{s['path'][m].mean():.1f} | {np.median(s['tail_displacement'][m]):.2f} |")
     print("\n| detour ratio | episodes | success | collision | timeout |\n|---|---|---|---|---|")
     for label, n, *rates in detour_table(s, [float(x) for x in args.bins.split(",")]):

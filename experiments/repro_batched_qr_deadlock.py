@@ -27,7 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from holonav_jax import cli, env as env_lib, trainer
+from holonav_jax import cli, trainer
+from holonav_jax import env as env_lib
 from holonav_jax.train_config import TrainConfig
 
 TINY = ["agent=1", "num_envs=16", "ppo.rollout_steps=16", "ppo.num_minibatches=2", "updates_per_chunk=1",

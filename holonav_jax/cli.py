@@ -36,7 +36,8 @@ def parse(schema: type, args: Sequence[str], defaults: dict[str, Any] | None = N
             raise UsageError(f"argument {arg!r} is not key=value (see --help)")
     try:
         if defaults:
-            base = OmegaConf.merge(base, OmegaConf.from_dotlist([f"{k}={_dotlist_value(v)}" for k, v in defaults.items()]))
+            dotlist = [f"{k}={_dotlist_value(v)}" for k, v in defaults.items()]
+            base = OmegaConf.merge(base, OmegaConf.from_dotlist(dotlist))
         base = OmegaConf.merge(base, OmegaConf.from_dotlist(list(args)))
         return _to_plain(OmegaConf.to_object(base))
     except OmegaConfBaseException as err:

@@ -202,7 +202,8 @@ def apply_overrides(cfg: EnvConfig, overrides: Mapping[str, Any]) -> EnvConfig:
     per_section: dict[str, dict[str, Any]] = {}
     for key, value in overrides.items():
         if key not in index:
-            raise ValueError(f"unknown setting {key!r}; known settings: {sorted(k for k in index if '.' in k or index[k][0] is None)}")
+            known = sorted(k for k in index if '.' in k or index[k][0] is None)
+            raise ValueError(f"unknown setting {key!r}; known settings: {known}")
         if index[key] == _AMBIGUOUS:
             sections = [k for k in index if k.endswith("." + key)]
             raise ValueError(f"setting {key!r} is ambiguous: write one of {sections}")
@@ -275,7 +276,8 @@ def _validate(cfg: EnvConfig) -> None:
     if cr.max_dynamic > m.num_spawn_points:
         _fail("crowd.max_dynamic", f"{cr.max_dynamic} exceeds map.num_spawn_points ({m.num_spawn_points})")
     if m.door_width <= 2 * r.radius + 2 * m.resolution:
-        _fail("map.door_width", f"must exceed the robot's diameter plus two cells ({2 * r.radius + 2 * m.resolution:.2f} m)")
+        _fail("map.door_width",
+              f"must exceed the robot's diameter plus two cells ({2 * r.radius + 2 * m.resolution:.2f} m)")
     columns = [f.name for f in dataclasses.fields(st)]
     for name in columns:
         if len(getattr(st, name)) != NUM_STAGES:

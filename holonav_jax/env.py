@@ -120,7 +120,8 @@ class NavEnv:
         cfg = self.config
         r = cfg.robot
         limits = RobotLimits(*(jnp.float32(v) for v in (r.v_min, r.v_max, r.omega_max, r.goal_radius, r.dt)))
-        return EnvParams(stages=stage_table(cfg), stage=pool.levels.stage[0], reward=RewardParams.from_config(cfg.reward),
+        return EnvParams(stages=stage_table(cfg), stage=pool.levels.stage[0],
+                         reward=RewardParams.from_config(cfg.reward),
                          robot=limits, max_steps=jnp.int32(cfg.episode_steps),
                          subgoal_lookahead=jnp.float32(cfg.plan.subgoal_lookahead),
                          replan_distance=jnp.float32(cfg.plan.replan_distance), pool_reserve=jnp.int32(0),
@@ -275,7 +276,8 @@ class NavEnv:
         crowd = crowd_lib.spawn(key, cfg.crowd, levels.spawn_points[level_id], row.dynamic,
                                 row.dynamic_speed_min, row.dynamic_speed_max)
         dx, dy = lidar.beam_directions(start[2], cfg.laser.num_beams)
-        scan = jnp.minimum(levels.start_scan[level_id], lidar.circle_ranges(start[0], start[1], dx, dy, crowd.circles()))
+        crowd_scan = lidar.circle_ranges(start[0], start[1], dx, dy, crowd.circles())
+        scan = jnp.minimum(levels.start_scan[level_id], crowd_scan)
         scan = jnp.clip(scan, 0.0, cfg.laser.max_range)
         plan = planner.full_plan(levels.plan[level_id], levels.plan_length[level_id])
         _, _, plan_field_at = self._lookups(params, level_id)
@@ -319,10 +321,10 @@ class NavEnv:
         # A re-plan moves the plan to the robot: no plan-approach reward for that jump.
         prev_plan_distance = jnp.where(replanned, plan_distance, state.plan_distance)
         approach_distance = self._approach_distance(params, plan_field_at, pose, goal_distance, state.goal_distance)
+        alignment = _plan_alignment(plan, plan_index, pose, goal, params.reward.follow_plan_heading_points)
         terms = rewards.reward_terms(params.reward, state.goal_distance, approach_distance, success, collision,
                                      jnp.minimum(static_clear, crowd_clear), prev_plan_distance, plan_distance,
-                                     command, state.velocity[1],
-                                     _plan_alignment(plan, plan_index, pose, goal, params.reward.follow_plan_heading_points))
+                                     command, state.velocity[1], alignment)
         reward = sum(terms.values())
         step = state.step + 1
         terminated = success | (collision & ~params.eval_mode)
@@ -331,7 +333,8 @@ class NavEnv:
                               goal_distance=approach_distance, plan=plan, plan_index=plan_index,
                               plan_distance=plan_distance,
                               episode_return=state.episode_return + reward,
-                              path_length=state.path_length + jnp.hypot(pose[0] - state.pose[0], pose[1] - state.pose[1]),
+                              path_length=state.path_length
+                              + jnp.hypot(pose[0] - state.pose[0], pose[1] - state.pose[1]),
                               collisions=state.collisions + (collision & ~state.in_collision), in_collision=collision)
         info = {
             "success": success,

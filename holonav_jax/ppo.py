@@ -165,7 +165,8 @@ def sequence_forward(network: ActorCritic, net_params: Any, carry: LSTMCarry, ob
 
 
 def ppo_loss(network: ActorCritic, net_params: Any, carry: LSTMCarry, batch: Transition, advantages: jax.Array,
-             targets: jax.Array, cfg: PPOConfig, hp: PPOHyper, axis_name: str | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
+             targets: jax.Array, cfg: PPOConfig, hp: PPOHyper,
+             axis_name: str | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Clipped-surrogate PPO loss of one minibatch of sequences, and its parts (advantages are
     normalised with the statistics of the whole minibatch, over every device of `axis_name`)."""
     mean, log_std, value = sequence_forward(network, net_params, carry, batch.obs, batch.start)
@@ -224,7 +225,10 @@ def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation,
 
     def minibatch_step(carry, idx):
         params, opt = carry
-        take_env = lambda x: jnp.take(x, idx, axis=1)  # [T, N, ...] -> [T, B, ...]
+
+        def take_env(x):  # [T, N, ...] -> [T, B, ...]: whole sequences of the minibatch's environments
+            return jnp.take(x, idx, axis=1)
+
         batch = jax.tree_util.tree_map(take_env, transitions)
         mb_carry = jax.tree_util.tree_map(lambda x: x[idx], initial_carry)
         if axis_name is None:

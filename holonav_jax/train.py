@@ -15,10 +15,10 @@ given with it). `--help` lists every key with its default. Bad input exits with 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import math
-import contextlib
 import os
 import signal
 import sys
@@ -33,7 +33,8 @@ from holonav_jax.rewards import TERMS
 from holonav_jax.train_config import PRESETS, TrainConfig, validate
 
 RESUME_KEYS = ("total_steps", "progress", "resume")
-CONFIG_FILE, METRICS_FILE, STAGES_FILE, CHECKPOINT_DIR = "config.yaml", "metrics.csv", "stage_history.csv", "checkpoints"
+CONFIG_FILE, METRICS_FILE, STAGES_FILE = "config.yaml", "metrics.csv", "stage_history.csv"
+CHECKPOINT_DIR = "checkpoints"
 
 METRIC_COLUMNS = (
     ["seed", "update", "env_steps", "stage", "episodes", "success_rate", "collision_rate", "timeout_rate",
@@ -83,7 +84,8 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
         cfg = cli.parse(TrainConfig, list(argv), defaults=PRESETS[preset]).with_env_resolved()
         run_dir = Path(cfg.runs_dir) / cfg.run_name
         if run_dir.exists():
-            raise UsageError(f"name: run folder {run_dir} exists; continue it with resume={run_dir} or pick another name=")
+            raise UsageError(f"name: run folder {run_dir} exists; continue it with resume={run_dir} "
+                             "or pick another name=")
     try:
         validate(cfg, device_count)
     except ValueError as err:
@@ -145,12 +147,14 @@ def metric_rows(cfg: TrainConfig, metrics: dict[str, Any], first_update: int, st
             rows.append({
                 "seed": cfg.seed + s, "update": update, "env_steps": update * steps, "stage": int(m["stage"]),
                 "episodes": int(episodes), "success_rate": _per_episode(episodes, m["successes"]),
-                "collision_rate": _per_episode(episodes, m["collisions"]), "timeout_rate": _per_episode(episodes, m["timeouts"]),
-                "mean_return": _per_episode(episodes, m["return_sum"]), "mean_length": _per_episode(episodes, m["length_sum"]),
+                "collision_rate": _per_episode(episodes, m["collisions"]),
+                "timeout_rate": _per_episode(episodes, m["timeouts"]),
+                "mean_return": _per_episode(episodes, m["return_sum"]),
+                "mean_length": _per_episode(episodes, m["length_sum"]),
                 **{f"reward_{t}": m[f"reward_{t}"] / steps for t in TERMS},
                 "replans_per_step": m["replans"] / steps,
-                **{name: m[name] for name in ("loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction",
-                                             "grad_norm")},
+                **{name: m[name] for name in ("loss", "policy_loss", "value_loss", "entropy", "approx_kl",
+                                             "clip_fraction", "grad_norm")},
                 "steps_per_s": steps_per_s})
     return rows
 
@@ -285,7 +289,8 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
                     state = None  # never saved
                     return 1
                 if np.any(metrics["invalid_levels"]) and not warned_invalid:
-                    print(f"warning: {int(np.max(metrics['invalid_levels']))} pool levels have no start reaching their goal "
+                    print(f"warning: {int(np.max(metrics['invalid_levels']))} pool levels have no start reaching "
+                          "their goal "
                           "after map.max_generation_attempts redraws (their episodes time out); the stage table asks "
                           "for more than the map holds", file=sys.stderr)
                     warned_invalid = True
@@ -308,7 +313,8 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
             store.save(done_updates, state)
         store.close()
     if status == 0:
-        print(f"[train] done: {done_updates} updates, {done_updates * cfg.steps_per_update:,} steps per seed -> {run_dir}")
+        print(f"[train] done: {done_updates} updates, {done_updates * cfg.steps_per_update:,} steps per seed "
+              f"-> {run_dir}")
     return status
 
 

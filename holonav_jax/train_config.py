@@ -160,7 +160,8 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("network.scan_groups", "needs one entry per entry of network.scan_channels")
     beams = cfg.env.laser.num_beams
     if beams % math.prod(n.scan_groups):
-        _fail("network.scan_groups", f"their product ({math.prod(n.scan_groups)}) must divide laser.num_beams ({beams})")
+        _fail("network.scan_groups",
+              f"their product ({math.prod(n.scan_groups)}) must divide laser.num_beams ({beams})")
     if n.scan_encoder not in ("dense", "conv"):
         _fail("network.scan_encoder", f"must be dense or conv, got {n.scan_encoder!r}")
     for name in ("scan_features", "joint_features", "lstm_size", "head_size"):

@@ -96,7 +96,8 @@ def test_step_observation_matches_the_oracle_laser(env7):
 def test_reward_terms_sum_to_reward_and_outcomes_are_flags(env7):
     env, params = env7
     _, state = env.reset(jax.random.PRNGKey(0), params)
-    _, _, reward, terminated, truncated, info = jit_step(env)(jax.random.PRNGKey(1), state, jnp.array([0.6, 0.0]), params)
+    action = jnp.array([0.6, 0.0])
+    _, _, reward, terminated, truncated, info = jit_step(env)(jax.random.PRNGKey(1), state, action, params)
     assert float(reward) == pytest.approx(sum(float(v) for v in info["reward_terms"].values()), abs=1e-5)
     assert set(info["reward_terms"]) == set(rewards.TERMS)
     for flag in ("success", "collision", "timeout"):
@@ -109,7 +110,8 @@ def test_collision_terminates_with_penalty(env7):
     _, state = env.reset(jax.random.PRNGKey(0), params)
     # 0.25 m from the border wall (cells of column 0 end at x = 0.1): the 0.3 m robot overlaps it.
     state = state._replace(pose=jnp.array([0.35, 10.05, 0.0]))
-    _, new_state, reward, terminated, truncated, info = jit_step(env)(jax.random.PRNGKey(1), state, jnp.zeros(2), params)
+    key = jax.random.PRNGKey(1)
+    _, new_state, reward, terminated, truncated, info = jit_step(env)(key, state, jnp.zeros(2), params)
     assert bool(info["collision"]) and bool(terminated) and not bool(truncated)
     assert float(info["reward_terms"]["collision"]) == -50.0
     assert int(new_state.step) == 0  # auto-reset
@@ -176,7 +178,8 @@ def test_truncation_auto_reset_and_final_observation(env7):
     # ... and the returned observation / state start a new episode on a pool level.
     assert int(state.step) == 0 and float(state.path_length) == 0.0
     np.testing.assert_allclose(state.pose, params.pool.levels.start[state.level_id])
-    np.testing.assert_allclose(obs[:360], full_scan(params, state.level_id, state.pose, state.crowd.circles()), atol=1e-5)
+    expected_scan = full_scan(params, state.level_id, state.pose, state.crowd.circles())
+    np.testing.assert_allclose(obs[:360], expected_scan, atol=1e-5)
 
 
 def test_same_seed_same_result_and_seeds_differ(env7):
@@ -245,12 +248,13 @@ def test_crowd_moves_and_never_enters_walls(env6):
             ka, ks = jax.random.split(k)
             a = jax.random.uniform(ka, (n, 2), minval=jnp.array([0.0, -2.0]), maxval=jnp.array([1.0, 2.0]))
             _, s, *_ = step(jax.random.split(ks, n), s, a, params)
-            return s, (s.crowd.position, s.crowd.radius, s.crowd.active, s.level_id, jnp.linalg.norm(s.crowd.velocity, axis=-1))
+            speed = jnp.linalg.norm(s.crowd.velocity, axis=-1)
+            return s, (s.crowd.position, s.crowd.radius, s.crowd.active, s.level_id, speed)
         return jax.lax.scan(body, state, jax.random.split(key, steps))[1]
 
     pos, rad, active, lid, speed = jax.device_get(rollout(state, jax.random.PRNGKey(3)))
     levels = jax.device_get(params.pool.levels)
-    cells = {l: np.argwhere(levels.occupied[l]) for l in np.unique(lid)}
+    cells = {level: np.argwhere(levels.occupied[level]) for level in np.unique(lid)}
     worst = np.inf
     for t in range(steps):
         for i in range(n):

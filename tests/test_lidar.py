@@ -96,7 +96,8 @@ def test_origin_inside_obstacle_reads_zero():
     grid[10, 10] = True
     np.testing.assert_allclose(lidar.scan(grid, RES, np.array([1.05, 1.05, 0.0]), 8, 3.5), 0.0)
     circles = np.array([[0.5, 0.5, 0.3]], np.float32)
-    np.testing.assert_allclose(lidar.scan(np.zeros((20, 20), bool), RES, np.array([0.5, 0.6, 0.0]), 8, 3.5, circles), 0.0)
+    ranges = lidar.scan(np.zeros((20, 20), bool), RES, np.array([0.5, 0.6, 0.0]), 8, 3.5, circles)
+    np.testing.assert_allclose(ranges, 0.0)
 
 
 def test_beam_order_is_counter_clockwise_from_heading():

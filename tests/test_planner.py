@@ -179,6 +179,7 @@ def test_field_distance_is_inf_far_from_the_field():
     field = np.full((10, 10), np.inf)
     field[0, 0] = 0.0
     field_j = jnp.asarray(field, jnp.float32)
-    assert math.isinf(float(planner.field_distance(lambda r, c: field_j[r, c], field.shape, jnp.array([0.55, 0.55]), RES)))
+    unreachable = planner.field_distance(lambda r, c: field_j[r, c], field.shape, jnp.array([0.55, 0.55]), RES)
+    assert math.isinf(float(unreachable))
     assert float(planner.field_distance(lambda r, c: field_j[r, c], field.shape, jnp.array([0.15, 0.15]), RES)) \
         == pytest.approx(math.hypot(0.1, 0.1), abs=1e-6)

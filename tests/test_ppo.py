@@ -85,7 +85,8 @@ def test_loss_at_the_old_policy(network):
     carry = networks.initial_carry(cfg, (3,))
     mean, log_std, value = ppo.sequence_forward(net, params, carry, obs, start)
     action = mean + 0.3
-    batch = ppo.Transition(obs=obs, start=start, action=action, log_prob=networks.gaussian_log_prob(action, mean, log_std),
+    batch = ppo.Transition(obs=obs, start=start, action=action,
+                           log_prob=networks.gaussian_log_prob(action, mean, log_std),
                            value=value, reward=jnp.zeros((9, 3)), done=start)
     adv = jax.random.normal(jax.random.PRNGKey(3), (9, 3))
     targets = value + 2.0
@@ -128,7 +129,8 @@ def test_reward_scale_scales_the_learners_rewards_but_not_the_logged_returns():
     np.testing.assert_array_equal(raw.action, scaled.action)  # the same trajectories
     assert bool(raw.done.any()) and bool((~raw.done).any())
     live = ~np.asarray(raw.done)
-    np.testing.assert_allclose(np.asarray(scaled.reward)[live], 0.25 * np.asarray(raw.reward)[live], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(scaled.reward)[live], 0.25 * np.asarray(raw.reward)[live],
+                               rtol=1e-5, atol=1e-7)
     assert float(scaled_stats["return_sum"]) == pytest.approx(float(raw_stats["return_sum"]), rel=1e-6)
 
 

@@ -84,7 +84,8 @@ def test_without_success_the_stage_stays_and_the_pool_refreshes_round_robin(tiny
     assert np.all(np.asarray(metrics["next_stage"]) == 1)
     refresh = prog.cfg.curriculum.refresh_levels
     assert int(new.env_params.pool.cursor[0]) == 2 * refresh  # two updates
-    old_goal, new_goal = np.asarray(state.env_params.pool.levels.goal[0]), np.asarray(new.env_params.pool.levels.goal[0])
+    old_goal = np.asarray(state.env_params.pool.levels.goal[0])
+    new_goal = np.asarray(new.env_params.pool.levels.goal[0])
     assert not np.allclose(old_goal[: 2 * refresh], new_goal[: 2 * refresh])  # slots 0, 1 are fresh levels
     np.testing.assert_array_equal(old_goal[2 * refresh:], new_goal[2 * refresh:])  # the rest untouched
     # Resets never draw the slots next in line for a refresh.
@@ -246,11 +247,12 @@ def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path, compile_cache):
     import signal
     import time
 
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1", JAX_COMPILATION_CACHE_DIR=compile_cache,
-               JAX_PLATFORMS="cpu")
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1",
+               JAX_COMPILATION_CACHE_DIR=compile_cache, JAX_PLATFORMS="cpu")
     proc = subprocess.Popen([sys.executable, "-m", "holonav_jax.train", *TINY, f"runs_dir={tmp_path}", "name=killed",
                              "total_steps=100000000", "checkpoint_every=1"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
         for line in proc.stdout:  # wait until a chunk has finished
             if "steps/s" in line:

@@ -19,8 +19,8 @@ Differences from ROS, on purpose: path and goal distances are Euclidean (to the 
 to the local goal) instead of ROS's 4-connected wavefronts over the local costmap; the local obstacle
 layer is the current scan's hit points plus the known map (no persistence); the oscillation, goal-front,
 and twirling critics are left out; goal-front and alignment are switched off within
-`nose_off_distance` of the goal (ROS switches alignment off close to the goal). Costs in ROS are cells x bias x resolution = bias x metres,
-so the ROS weights carry over unchanged.
+`nose_off_distance` of the goal (ROS switches alignment off close to the goal). Costs in ROS are
+cells x bias x resolution = bias x metres, so the ROS weights carry over unchanged.
 """
 
 from __future__ import annotations
@@ -95,7 +95,8 @@ def make(env: NavEnv, cfg: DWAConfig = DWAConfig()):
         # Near the goal a nose past it pulls the robot back (ROS switches alignment off there too).
         near_goal = jnp.linalg.norm(view.goal - state.pose[:2]) < cfg.nose_off_distance
         nose_scale = jnp.where(near_goal, 0.0, 1.0)
-        total = (cfg.path_distance_bias * (common.path_distance(view, end) + nose_scale * common.path_distance(view, nose))
+        total = (cfg.path_distance_bias * (common.path_distance(view, end)
+                                           + nose_scale * common.path_distance(view, nose))
                  + cfg.goal_distance_bias * (jnp.linalg.norm(end - view.local_goal, axis=-1)
                                              + nose_scale * jnp.linalg.norm(nose - view.local_goal, axis=-1))
                  + cfg.occdist_scale * jnp.max(cost_map, axis=-1))

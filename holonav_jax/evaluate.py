@@ -243,8 +243,32 @@ def _rollout_fn(env, policy: Policy, episodes: int, max_steps: int):
     return rollout
 
 
-def episode_table(start, rec: Record, geodesic, dt: float, max_collisions: int) -> dict[str, np.ndarray]:
-    """Per-episode metrics (numpy arrays [E]) from a rollout."""
+def shortest_paths(env, params, scenario, start: np.ndarray) -> np.ndarray:
+    """f64[E] metres: each episode's shortest path from its start to the goal region, for SPL.
+
+    The any-angle (string-pulled) path on the grid inflated by the robot radius, less the goal radius
+    (an episode succeeds on entering that disc), so that the optimal path scores SPL 1.
+    """
+    from holonav_jax import shortest_path
+
+    levels = params.pool.levels
+    res, radius = env.config.map.resolution, env.config.robot.radius
+    goal_radius = float(params.robot.goal_radius)
+    episode_levels = np.asarray(scenarios_lib.episode_levels(scenario, len(start)))
+    cache: dict[tuple, float] = {}
+    out = np.empty(len(start))
+    for e, lid in enumerate(episode_levels):
+        key = (int(lid), *np.round(start[e, :2], 6))
+        if key not in cache:
+            length = shortest_path.any_angle_length(np.asarray(levels.distance[lid]) > radius, start[e, :2],
+                                                    np.asarray(levels.goal[lid]), res)
+            cache[key] = max(length - goal_radius, 0.0)
+        out[e] = cache[key]
+    return out
+
+
+def episode_table(start, rec: Record, shortest, dt: float, max_collisions: int) -> dict[str, np.ndarray]:
+    """Per-episode metrics (numpy arrays [E]) from a rollout; `shortest` [E] metres for SPL."""
     import jax
     import jax.numpy as jnp
 
@@ -258,7 +282,7 @@ def episode_table(start, rec: Record, geodesic, dt: float, max_collisions: int) 
     reached = rec.reached.any(axis=0)
     eps = metrics.Episode(positions=jnp.asarray(positions.swapaxes(0, 1)), speeds=jnp.asarray(speeds.T),
                           collided=jnp.asarray(collided.T), clearance=jnp.asarray(clearance.T),
-                          valid=jnp.asarray(valid.T), success=jnp.asarray(reached), geodesic=jnp.asarray(geodesic))
+                          valid=jnp.asarray(valid.T), success=jnp.asarray(reached), shortest=jnp.asarray(shortest))
     table = {k: np.asarray(v) for k, v in jax.vmap(lambda e: metrics.episode_metrics(e, dt))(eps).items()}
     ok = reached & (table["collisions"] <= max_collisions)
     table["success"] = ok.astype(float)
@@ -346,13 +370,14 @@ def bar_charts(out: Path, rows: list[dict], planners: list[str], scenario_names:
         plt.close(fig)
 
 
-def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str, Any, Record]], dt: float) -> None:
-    """The first episode of every planner on map 0, in the style of the paper's qualitative figure."""
+def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str, Any, Record]], dt: float,
+                      res: float) -> None:
+    """The first episode of every planner on map 0, in the style of the paper's qualitative figure
+    (`dt` seconds per step, `res` metres per grid cell)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    res = 0.1
     fig, ax = plt.subplots(figsize=(7, 7))
     ax.imshow(occupied, origin="lower", cmap="Greys", extent=(0, occupied.shape[1] * res, 0, occupied.shape[0] * res),
               alpha=0.6)
@@ -411,12 +436,8 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
             env = env_for_agent(policy.agent)
             params = scenarios_lib.build_params(env, scenario)
             start, rec = run_episodes(env, params, policy, scenario, cfg.episodes, cfg.max_steps)
-            levels = np.asarray(scenarios_lib.episode_levels(scenario, cfg.episodes))
-            geo = np.asarray(params.pool.levels.goal_geodesic)
-            res = env.config.map.resolution
-            cells = np.floor(start[:, 1::-1] / res).astype(int)
-            geodesic = geo[levels, cells[:, 0], cells[:, 1]]
-            table = episode_table(start, rec, geodesic, env.config.robot.dt, cfg.max_collisions)
+            shortest = shortest_paths(env, params, scenario, np.asarray(start))
+            table = episode_table(start, rec, shortest, env.config.robot.dt, cfg.max_collisions)
             for m in METRICS:
                 s = metrics_lib.summarize(table[m], rate=m in RATES, bounds=RANGES[m])
                 rows.append({"planner": policy.name, "scenario": scenario.name, "metric": m, "mean": s.mean,
@@ -427,7 +448,7 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
             bar(f"{policy.name} / {scenario.name}: success {np.mean(table['success']):.2f}")
         occupied = np.asarray(params.pool.levels.occupied[0])
         trajectory_figure(out, scenario, occupied, np.asarray(params.pool.levels.goal[0]), runs,
-                          env.config.robot.dt)
+                          env.config.robot.dt, env.config.map.resolution)
     write_results(out, rows)
     write_episodes(out, episode_rows)
     (out / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list]))

@@ -1,14 +1,16 @@
 """Navigation metrics of recorded episodes (jittable and vmappable: one episode per call, padded).
 
-An episode is given as fixed-length arrays with a `valid` mask (steps 0..n-1 of the episode are True):
-positions f32[T, 2] (m), speeds f32[T] (m/s), the collision flag, and the clearance of every step (m from
+An episode is given as fixed-length arrays with a `valid` mask (entries 0..n-1 of the episode are True;
+entry 0 is the start pose, so an episode of n valid entries is n - 1 steps long): positions f32[T, 2] (m), speeds f32[T] (m/s), the collision flag, and the clearance of every step (m from
 the robot's centre to the nearest obstacle, as the environment computes it for the safe-distance term).
 
 Definitions (reference/baselines-metrics.md):
 - collisions: rising edges free -> contact (a contact held over several steps counts once);
 - path length: sum of |p_{t+1} - p_t| over the episode;
-- time to goal: steps x dt, successful episodes only (NaN otherwise);
-- SPL (Anderson et al. 2018): success x geodesic / max(path length, geodesic);
+- time to goal: steps x dt (steps = valid entries - 1), successful episodes only (NaN otherwise);
+- SPL (Anderson et al. 2018): success x shortest / max(path length, shortest), where `shortest` is the
+  length of the shortest path to the goal region (`evaluate` uses the any-angle path of `shortest_path`
+  less the goal radius, so that the optimal path scores exactly 1);
 - jerk: the true third derivative of position along the path, i.e. the second difference of the speed
   divided by dt^2 (arena-evaluation forgets the division), mean of its absolute value, m/s^3;
 - curvature: Menger curvature 4 * area / (product of the sides) of consecutive position triples, mean
@@ -38,7 +40,7 @@ class Episode(NamedTuple):
     clearance: jax.Array  # f32[T] m to the nearest obstacle
     valid: jax.Array  # bool[T] step belongs to the episode
     success: jax.Array  # bool reached the goal within the limits
-    geodesic: jax.Array  # f32 m shortest start-goal path (for SPL)
+    shortest: jax.Array  # f32 m, shortest path from the start to the goal region (for SPL)
 
 
 def collision_events(collided: jax.Array, valid: jax.Array) -> jax.Array:
@@ -54,9 +56,9 @@ def path_length(positions: jax.Array, valid: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(valid[1:] & valid[:-1], seg, 0.0))
 
 
-def spl(success: jax.Array, geodesic: jax.Array, length: jax.Array) -> jax.Array:
-    """Success weighted by path length: success * geodesic / max(length, geodesic)."""
-    return jnp.where(success, geodesic / jnp.maximum(jnp.maximum(length, geodesic), 1e-9), 0.0)
+def spl(success: jax.Array, shortest: jax.Array, length: jax.Array) -> jax.Array:
+    """Success weighted by path length in [0, 1]: success * shortest / max(length, shortest)."""
+    return jnp.where(success, shortest / jnp.maximum(jnp.maximum(length, shortest), 1e-9), 0.0)
 
 
 def mean_abs_jerk(speeds: jax.Array, valid: jax.Array, dt: float) -> jax.Array:
@@ -80,14 +82,14 @@ def mean_curvature(positions: jax.Array, valid: jax.Array, min_segment: float = 
 
 def episode_metrics(ep: Episode, dt: float) -> dict[str, jax.Array]:
     """Every metric of one episode (scalars; NaN where undefined)."""
-    steps = jnp.sum(ep.valid)
+    steps = jnp.sum(ep.valid) - 1  # entry 0 is the start pose
     length = path_length(ep.positions, ep.valid)
     return {
         "success": ep.success.astype(jnp.float32),
         "collisions": collision_events(ep.collided, ep.valid).astype(jnp.float32),
         "path_length": length,
         "time_to_goal": jnp.where(ep.success, steps * dt, jnp.nan),
-        "spl": spl(ep.success, ep.geodesic, length),
+        "spl": spl(ep.success, ep.shortest, length),
         "mean_abs_jerk": mean_abs_jerk(ep.speeds, ep.valid, dt),
         "mean_curvature": mean_curvature(ep.positions, ep.valid),
         "min_clearance": jnp.min(jnp.where(ep.valid, ep.clearance, jnp.inf)),

@@ -14,7 +14,7 @@ from holonav_jax import metrics
 DT = 0.1
 
 
-def _episode(positions, speeds=None, collided=None, clearance=None, steps=None, success=True, geodesic=1.0, pad=5):
+def _episode(positions, speeds=None, collided=None, clearance=None, steps=None, success=True, shortest=1.0, pad=5):
     positions = np.asarray(positions, np.float32)
     n = len(positions)
     speeds = np.zeros(n) if speeds is None else np.asarray(speeds)
@@ -24,7 +24,7 @@ def _episode(positions, speeds=None, collided=None, clearance=None, steps=None, 
     padded = lambda a, fill: np.concatenate([a, np.full((pad, *a.shape[1:]), fill, a.dtype)])  # noqa: E731
     return metrics.Episode(positions=jnp.asarray(padded(positions, 99.0)), speeds=jnp.asarray(padded(speeds, 99.0)),
                            collided=jnp.asarray(padded(collided, True)), clearance=jnp.asarray(padded(clearance, -1.0)),
-                           valid=jnp.asarray(valid), success=jnp.asarray(success), geodesic=jnp.float32(geodesic))
+                           valid=jnp.asarray(valid), success=jnp.asarray(success), shortest=jnp.float32(shortest))
 
 
 def test_collisions_count_rising_edges_only():
@@ -36,12 +36,12 @@ def test_collisions_count_rising_edges_only():
 
 def test_straight_line_at_constant_speed():
     xs = np.arange(11) * 0.05
-    ep = _episode(np.stack([xs, np.zeros(11)], 1), speeds=np.full(11, 0.5), geodesic=0.4)
+    ep = _episode(np.stack([xs, np.zeros(11)], 1), speeds=np.full(11, 0.5), shortest=0.4)
     m = jax.jit(metrics.episode_metrics, static_argnums=1)(ep, DT)
     assert float(m["path_length"]) == pytest.approx(0.5, abs=1e-6)
     assert float(m["mean_curvature"]) == pytest.approx(0.0, abs=1e-6)
     assert float(m["mean_abs_jerk"]) == pytest.approx(0.0, abs=1e-5)
-    assert float(m["time_to_goal"]) == pytest.approx(1.1, abs=1e-6)  # 11 steps of 0.1 s
+    assert float(m["time_to_goal"]) == pytest.approx(1.0, abs=1e-6)  # 11 poses = 10 steps of 0.1 s
     assert float(m["spl"]) == pytest.approx(0.4 / 0.5, abs=1e-6)
     assert float(m["min_clearance"]) == 1.0
 
@@ -69,7 +69,7 @@ def test_standing_still_has_no_curvature_and_failures_no_time():
 
 def test_spl_hand_cases():
     assert float(metrics.spl(jnp.array(True), 5.0, 6.25)) == pytest.approx(0.8)
-    assert float(metrics.spl(jnp.array(True), 5.0, 4.0)) == pytest.approx(1.0)  # shorter than the geodesic: capped
+    assert float(metrics.spl(jnp.array(True), 5.0, 4.0)) == pytest.approx(1.0)  # shorter than the shortest path: capped
     assert float(metrics.spl(jnp.array(False), 5.0, 5.0)) == 0.0
 
 

@@ -1,0 +1,77 @@
+"""The exact any-angle shortest path of SPL against hand-computed lengths and the wavefront's bounds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from holonav_jax import planner, shortest_path
+
+RES = 0.1
+
+
+def _wavefront(traversable, start_rc, goal_rc):
+    return float(np.asarray(planner.cost_to_go(traversable, np.array(goal_rc), RES))[start_rc])
+
+
+def _centre(rc):
+    return ((rc[1] + 0.5) * RES, (rc[0] + 0.5) * RES)
+
+
+def test_open_grid_gives_the_straight_line_where_the_wavefront_is_8_percent_long():
+    free = np.ones((100, 100), bool)
+    start, goal = (1.05, 1.05), (8.05, 1.05 + 7.0 * math.tan(math.radians(22.5)))
+    straight = math.hypot(goal[0] - start[0], goal[1] - start[1])
+    assert shortest_path.any_angle_length(free, start, goal, RES) == pytest.approx(straight, abs=1e-9)
+    assert _wavefront(free, (10, 10), (int(goal[1] / RES), 80)) > 1.06 * straight  # what SPL used before
+
+
+def test_path_round_a_wall_goes_over_its_corners():
+    """A wall of cells x in [4, 6) m, y in [0, 7) m between start (2, 2) and goal (8, 2): the shortest
+    path is (2, 2) -> (4, 7) -> (6, 7) -> (8, 2), 2 sqrt(29) + 2 m."""
+    free = np.ones((100, 100), bool)
+    free[0:70, 40:60] = False
+    length = shortest_path.any_angle_length(free, (2.0, 2.0), (8.0, 2.0), RES)
+    assert length == pytest.approx(2 * math.sqrt(29.0) + 2.0, abs=1e-9)
+
+
+def test_no_slipping_between_cells_that_meet_at_a_corner():
+    """Two blocked columns joined only diagonally at (x, y) = (5, 5) m: the wavefront cannot pass that
+    point, so neither may the shortest path; it goes round the top end (5, 9) m instead."""
+    free = np.ones((100, 100), bool)
+    free[0:50, 49] = False  # x in [4.9, 5.0), y < 5
+    free[50:90, 50] = False  # x in [5.0, 5.1), 5 <= y < 9
+    start, goal = (4.0, 5.0), (6.0, 5.0)
+    length = shortest_path.any_angle_length(free, start, goal, RES)
+    assert length == pytest.approx(math.hypot(1.0, 4.0) + math.hypot(0.9, 4.0) + 0.1, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_maps_lie_between_the_wavefront_bounds(seed):
+    """Any path's 8-connected length is at most 1.0824 (= 1 / cos 22.5 deg) times its Euclidean length
+    (plus a cell of discretisation), and the wavefront is an upper bound of the shortest path."""
+    rng = np.random.default_rng(seed)
+    free = np.ones((60, 60), bool)
+    for _ in range(12):
+        r, c = rng.integers(0, 55, 2)
+        free[r:r + rng.integers(1, 8), c:c + rng.integers(1, 8)] = False
+    cells = np.argwhere(free)
+    start_rc, goal_rc = (tuple(cells[i]) for i in rng.choice(len(cells), 2, replace=False))
+    wavefront = _wavefront(free, start_rc, goal_rc)
+    if not math.isfinite(wavefront):
+        with pytest.raises(ValueError, match="cannot be reached"):
+            shortest_path.any_angle_length(free, _centre(start_rc), _centre(goal_rc), RES)
+        return
+    length = shortest_path.any_angle_length(free, _centre(start_rc), _centre(goal_rc), RES)
+    assert length <= wavefront + 1e-6
+    assert wavefront <= 1.0824 * length + 2 * RES
+
+
+def test_segments_through_blocked_cells_are_not_visible():
+    blocked = np.zeros((20, 20), bool)
+    blocked[:, 10] = True
+    a = np.array([5.0, 10.0])
+    assert list(shortest_path.visible_from(blocked, a, np.array([[15.0, 10.0], [9.5, 19.0], [10.0, 3.0]]))) == [
+        False, True, True]  # through the column; beside it; ending on its edge

@@ -51,7 +51,8 @@ def visible_from(blocked: np.ndarray, a: np.ndarray, targets: np.ndarray, spacin
     count = sum(v.astype(int) for v in touched.values())
     # Three or four blocked around a point: inside an obstacle (or at its concave corner). Two blocked
     # diagonally: the pinch between two cells that meet at a corner.
-    pinch = (count == 2) & ((touched[True, True] & touched[False, False]) | (touched[True, False] & touched[False, True]))
+    diagonal = (touched[True, True] & touched[False, False]) | (touched[True, False] & touched[False, True])
+    pinch = (count == 2) & diagonal
     bad = (count >= 3) | pinch
     ok = np.ones(len(targets), bool)
     np.logical_and.at(ok, segment, ~bad)

@@ -157,8 +157,15 @@ class EnvConfig:
     # ----------------------------------------------------------------------------------------- derived
     @property
     def window_cells(self) -> int:
-        """Half-width (cells) of the exact local collision / clearance window around the robot."""
-        reach = max(self.robot.radius, self.reward.safe_distance)
+        """Half-width (cells) of the exact local collision / clearance window around the robot.
+
+        The static clearance is exact up to `(window_cells - 1) * resolution` metres and capped there, so
+        the window reaches the robot radius, the safe distance and, with `reward.gate_near_obstacles`,
+        the gate's safe distance + margin (else the gated terms would never pass).
+        """
+        reward = self.reward
+        gate = reward.safe_distance + reward.gate_margin if reward.gate_near_obstacles else 0.0
+        reach = max(self.robot.radius, reward.safe_distance, gate)
         return int(math.ceil(reach / self.map.resolution)) + 1
 
     @property
@@ -245,6 +252,25 @@ def _validate(cfg: EnvConfig) -> None:
     if not 1 <= pl.replan_cells_per_step <= pl.max_points:
         _fail("plan.replan_cells_per_step", f"must be in 1..plan.max_points ({pl.max_points}), "
               f"got {pl.replan_cells_per_step}")
+    if pl.replan_cells_per_step * m.resolution < pl.subgoal_lookahead:
+        # Otherwise the first step of a re-plan has no plan point as far ahead as the subgoal.
+        _fail("plan.subgoal_lookahead", f"{pl.subgoal_lookahead} m is more than one re-plan step traces "
+              f"(plan.replan_cells_per_step x map.resolution = {pl.replan_cells_per_step * m.resolution:.2f} m)")
+    w = cfg.reward
+    for name in ("safe_distance", "follow_plan_distance", "gate_margin", "time_cost", "abrupt_turn"):
+        if not getattr(w, name) >= 0:
+            _fail(f"reward.{name}", f"must be >= 0, got {getattr(w, name)}")
+    if not 0 <= w.follow_plan_heading_points < pl.max_points:
+        _fail("reward.follow_plan_heading_points", f"must be in 0..plan.max_points - 1, got "
+              f"{w.follow_plan_heading_points}")
+    for name in ("relaxation_time", "agent_range", "wall_range", "target_tolerance"):
+        if not getattr(cr, name) > 0:
+            _fail(f"crowd.{name}", f"must be > 0, got {getattr(cr, name)}")  # a divisor or a distance
+    for name in ("agent_strength", "wall_strength", "robot_clearance"):
+        if not getattr(cr, name) >= 0:
+            _fail(f"crowd.{name}", f"must be >= 0, got {getattr(cr, name)}")
+    if cr.stuck_steps < 1:
+        _fail("crowd.stuck_steps", f"must be >= 1, got {cr.stuck_steps}")
     if not 1 <= cfg.stage <= NUM_STAGES:
         _fail("stage", f"must be in 1..{NUM_STAGES}, got {cfg.stage}")
     if cfg.episode_steps < 1:

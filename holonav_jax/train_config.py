@@ -154,8 +154,15 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("ppo.learning_rate", f"must be > 0, got {p.learning_rate}")
     if not p.reward_scale > 0:
         _fail("ppo.reward_scale", f"must be > 0, got {p.reward_scale}")
-    if not p.clip_epsilon > 0 or not p.max_grad_norm > 0:
-        _fail("ppo.clip_epsilon/max_grad_norm", "must be > 0")
+    if not 0 < p.clip_epsilon < 1:
+        _fail("ppo.clip_epsilon", f"must be in (0, 1) (a probability-ratio band), got {p.clip_epsilon}")
+    if not p.max_grad_norm > 0:
+        _fail("ppo.max_grad_norm", f"must be > 0, got {p.max_grad_norm}")
+    for name in ("entropy_coef", "value_coef"):
+        if not getattr(p, name) >= 0:
+            _fail(f"ppo.{name}", f"must be >= 0, got {getattr(p, name)}")
+    if not n.distance_scale > 0:
+        _fail("network.distance_scale", f"must be > 0 m, got {n.distance_scale}")
     if len(n.scan_groups) != len(n.scan_channels) or not n.scan_groups:
         _fail("network.scan_groups", "needs one entry per entry of network.scan_channels")
     beams = cfg.env.laser.num_beams
@@ -179,5 +186,8 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("curriculum.refresh_levels", f"{c.refresh_levels} levels per update keep {cfg.pool_reserve()} of "
               f"env.pool_size={cfg.env.pool_size} slots reserved (episodes of {cfg.env.episode_steps} steps span "
               "that many refreshes): lower it or enlarge the pool")
-    cfg.resolved_env().validate()
+    try:
+        cfg.resolved_env().validate()
+    except ValueError as e:  # the environment names its own settings; on the command line they are env.*
+        raise ValueError(f"env.{e}") from None
     return cfg

@@ -74,6 +74,9 @@ def test_plan_length_feature_for_agents_three_and_five():
     ({"plan.subgoal_lookahead": -1.0}, "plan.subgoal_lookahead"),
     ({"plan.replan_distance": 0.0}, "plan.replan_distance"),
     ({"plan.replan_cells_per_step": 0}, "plan.replan_cells_per_step"),
+    ({"plan.subgoal_lookahead": 3.0}, "plan.subgoal_lookahead"),  # > 24 cells of one re-plan step
+    ({"crowd.wall_range": 0.0}, "crowd.wall_range"),
+    ({"reward.safe_distance": -0.1}, "reward.safe_distance"),
 ])
 def test_bad_plan_settings_fail_at_make(overrides, setting):
     with pytest.raises(ValueError, match=setting):

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import holonav_jax
 from holonav_jax import observations, rewards, robot
 from holonav_jax.config import RewardConfig
 from tests import oracles
@@ -124,3 +125,19 @@ def test_polar_goal():
     assert float(rho) == pytest.approx(1.0) and float(phi) == pytest.approx(math.pi / 2)
     rho, phi = observations.polar(jnp.array([0.0, 0.0, 0.0]), jnp.array([-1.0, -1e-7]))
     assert -math.pi <= float(phi) < math.pi
+
+
+@pytest.mark.parametrize("gated", [False, True])
+def test_environment_clearance_reaches_the_gate_when_gating_is_on(gated):
+    """The gate passes only beyond safe_distance + gate_margin (0.695 m), so with gating on the
+    environment's exact clearance window must reach that far; without it, the window (and so the
+    clearance) stops at the safe distance's window, 0.4 m."""
+    env, params = holonav_jax.make(agent=1, stage=1, pool_size=1, **{"reward.gate_near_obstacles": gated})
+    reach = (env.config.window_cells - 1) * env.config.map.resolution
+    gate = env.config.reward.safe_distance + env.config.reward.gate_margin
+    distance = np.asarray(params.pool.levels.distance[0])
+    r, c = np.argwhere(distance > 1.5)[0]
+    xy = jnp.array([(c + 0.5) * 0.1, (r + 0.5) * 0.1])
+    clearance = float(env._static_clearance(params, jnp.int32(0), xy))
+    assert clearance == pytest.approx(reach)  # capped: nothing within the window
+    assert (clearance > gate) == gated

@@ -111,6 +111,13 @@ def test_pool_reserve_must_fit_the_pool():
     (["network.scan_groups=[7,3]"], "network.scan_groups"),
     (["preset=tpu"], "preset"),
     (["agent"], "agent"),
+    (["ppo.clip_epsilon=50"], "ppo.clip_epsilon"),
+    (["ppo.entropy_coef=-0.1"], "ppo.entropy_coef"),
+    (["network.distance_scale=0"], "network.distance_scale"),
+    (["env.crowd.relaxation_time=0"], "env.crowd.relaxation_time"),
+    (["env.robot.radius=0"], "env.robot.radius"),
+    (["env.plan.subgoal_lookahead=5"], "env.plan.subgoal_lookahead"),
+    (["env.reward.follow_plan_heading_points=-1"], "env.reward.follow_plan_heading_points"),
 ])
 def test_bad_cli_input_exits_2_naming_the_key(args, key, tmp_path, capsys):
     assert train.main([*args, f"runs_dir={tmp_path}"]) == 2

@@ -153,7 +153,8 @@ class NavEnv:
 
         The level is drawn uniformly among the slots except the `params.pool_reserve` slots that
         `refresh_pool` replaces next, so a trainer that refreshes a few levels per update never swaps
-        the level of a running episode (it sets the reserve, see `train_config.pool_reserve`)."""
+        the level of a running episode (it sets the reserve, see `train_config.pool_reserve`). A level
+        whose generation failed (`levels.valid` False) is replaced by the next valid slot."""
         return self._reset_from_pool(key, params)
 
     def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
@@ -263,8 +264,13 @@ class NavEnv:
         cfg = self.config
         k_level, k_crowd = jax.random.split(key)
         pool = params.pool
-        level_id = (pool.cursor + params.pool_reserve
-                    + hashrng.randint(hashrng.seed(k_level), 0, cfg.pool_size - params.pool_reserve)) % cfg.pool_size
+        drawn = (pool.cursor + params.pool_reserve
+                 + hashrng.randint(hashrng.seed(k_level), 0, cfg.pool_size - params.pool_reserve)) % cfg.pool_size
+        # A level whose generation failed has no usable start: take the next valid unreserved slot
+        # instead (the drawn one if there is none). With every level valid this is the drawn one.
+        slots = (drawn + jnp.arange(cfg.pool_size)) % cfg.pool_size
+        usable = pool.levels.valid[slots] & ((slots - pool.cursor) % cfg.pool_size >= params.pool_reserve)
+        level_id = jnp.where(jnp.any(usable), slots[jnp.argmax(usable)], drawn)
         return self.reset_on_level(k_crowd, params, level_id)
 
     def reset_on_level(self, key: jax.Array, params: EnvParams, level_id: jax.Array) -> tuple[jax.Array, EnvState]:

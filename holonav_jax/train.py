@@ -237,6 +237,22 @@ def stop_signals():
 
 
 def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
+    """Train into `run_dir`; the exit status: 0 done, 1 non-finite, 2 unusable resume, 130 stopped by a signal.
+
+    The stop signals are caught from the start, so a run stopped while it builds its pools or compiles
+    still stops cleanly, and it saves a checkpoint (of update 0 if need be): every run folder the loop
+    got to stays resumable."""
+    with stop_signals() as stop:
+        try:
+            return _run(cfg, run_dir, resuming, stop)
+        except KeyboardInterrupt as why:  # a second signal before the loop: nothing to save yet
+            print(f"\n[train] interrupted ({why or 'Ctrl-C'}) before the training state existed", file=sys.stderr)
+            if not resuming:
+                print(f"[train] {run_dir} holds no checkpoint: remove it to start again", file=sys.stderr)
+            return 130
+
+
+def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> int:
     import jax
     import numpy as np
 
@@ -251,7 +267,11 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
         try:
             state = store.restore_latest(abstract, trainer.state_shardings(prog, abstract))
         except checkpoint.CheckpointError as err:
-            print(f"error: resume: {err}", file=sys.stderr)
+            hint = ""
+            if store.latest_step() is None:
+                hint = (f" (the run stopped before it could save; {run_dir} holds nothing to continue: remove it "
+                        "to start again)")
+            print(f"error: resume: {err}{hint}", file=sys.stderr)
             return 2
         done_updates = int(np.asarray(state.update).max())
         print(f"[train] resumed {run_dir} at update {done_updates}", flush=True)
@@ -260,56 +280,58 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
         (run_dir / CONFIG_FILE).write_text(cli.to_yaml(cfg))
         print(f"[train] {run_dir}: agent {cfg.agent}, {cfg.num_seeds} seed(s) x {cfg.num_envs} environments on "
               f"{jax.device_count()} {jax.devices()[0].platform} device(s); building level pools...", flush=True)
+        state = None  # a second signal while init runs leaves nothing to save
         state = init(seed_keys)
         done_updates = 0
     metrics_log = CsvLog(run_dir / METRICS_FILE, METRIC_COLUMNS, done_updates if resuming else None)
     stages_log = CsvLog(run_dir / STAGES_FILE, ["seed", "update", "env_steps", "from_stage", "to_stage"],
                         done_updates if resuming else None)
 
-    t0 = time.perf_counter()
-    chunk = trainer.make_chunk(prog, state).lower(state).compile()
-    print(f"[train] compiled the training chunk ({cfg.updates_per_chunk} updates) in {time.perf_counter() - t0:.1f} s",
-          flush=True)
-    steps_per_chunk = cfg.updates_per_chunk * cfg.steps_per_update
-    progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update)
-    chunks_since_save, status, warned_invalid = 0, 0, False
+    progress = None
+    unsaved, status, warned_invalid = not resuming, 0, False
     try:
-        with stop_signals() as stop:
-            while done_updates < cfg.num_updates:
-                if stop.signal_name:
-                    raise KeyboardInterrupt(stop.signal_name)
-                t0 = time.perf_counter()
-                new_state, metrics = chunk(state)
-                metrics = jax.device_get(metrics)
-                elapsed = time.perf_counter() - t0
-                if not np.all(metrics["finite"]):
-                    bad = done_updates + 1 + int(np.argmin(np.all(metrics["finite"], axis=0)))
-                    print(f"error: non-finite loss or parameters at update {bad}; stopped. The last good checkpoint "
-                          f"in {run_dir / CHECKPOINT_DIR} is intact (lower ppo.learning_rate?)", file=sys.stderr)
-                    state = None  # never saved
-                    return 1
-                if np.any(metrics["invalid_levels"]) and not warned_invalid:
-                    print(f"warning: {int(np.max(metrics['invalid_levels']))} pool levels have no start reaching "
-                          "their goal "
-                          "after map.max_generation_attempts redraws (their episodes time out); the stage table asks "
-                          "for more than the map holds", file=sys.stderr)
-                    warned_invalid = True
-                steps_per_s = cfg.num_seeds * steps_per_chunk / elapsed
-                rows = metric_rows(cfg, metrics, done_updates, steps_per_s)
-                metrics_log.append(rows)
-                stages_log.append(stage_rows(cfg, metrics, done_updates))
-                state, done_updates = new_state, done_updates + cfg.updates_per_chunk
-                progress.update(steps_per_chunk, done_updates * cfg.steps_per_update, rows, steps_per_s)
-                chunks_since_save += 1
-                if chunks_since_save >= cfg.checkpoint_every:
-                    store.save(done_updates, state)
-                    chunks_since_save = 0
+        t0 = time.perf_counter()
+        chunk = trainer.make_chunk(prog, state).lower(state).compile()
+        print(f"[train] compiled the training chunk ({cfg.updates_per_chunk} updates) in "
+              f"{time.perf_counter() - t0:.1f} s", flush=True)
+        steps_per_chunk = cfg.updates_per_chunk * cfg.steps_per_update
+        progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update)
+        chunks_since_save = 0
+        while done_updates < cfg.num_updates:
+            if stop.signal_name:
+                raise KeyboardInterrupt(stop.signal_name)
+            t0 = time.perf_counter()
+            new_state, metrics = chunk(state)
+            metrics = jax.device_get(metrics)
+            elapsed = time.perf_counter() - t0
+            if not np.all(metrics["finite"]):
+                bad = done_updates + 1 + int(np.argmin(np.all(metrics["finite"], axis=0)))
+                print(f"error: non-finite loss or parameters at update {bad}; stopped. The last good checkpoint "
+                      f"in {run_dir / CHECKPOINT_DIR} is intact (lower ppo.learning_rate?)", file=sys.stderr)
+                state = None  # never saved
+                return 1
+            if np.any(metrics["invalid_levels"]) and not warned_invalid:
+                print(f"warning: {int(np.max(metrics['invalid_levels']))} pool levels have no start reaching "
+                      "their goal after map.max_generation_attempts redraws (resets skip them while the pool "
+                      "has valid ones); the stage table asks for more than the map holds", file=sys.stderr)
+                warned_invalid = True
+            steps_per_s = cfg.num_seeds * steps_per_chunk / elapsed
+            rows = metric_rows(cfg, metrics, done_updates, steps_per_s)
+            metrics_log.append(rows)
+            stages_log.append(stage_rows(cfg, metrics, done_updates))
+            state, done_updates, unsaved = new_state, done_updates + cfg.updates_per_chunk, True
+            progress.update(steps_per_chunk, done_updates * cfg.steps_per_update, rows, steps_per_s)
+            chunks_since_save += 1
+            if chunks_since_save >= cfg.checkpoint_every:
+                store.save(done_updates, state)
+                chunks_since_save, unsaved = 0, False
     except KeyboardInterrupt as why:
         print(f"\n[train] interrupted ({why or 'Ctrl-C'}): saving update {done_updates}", file=sys.stderr)
         status = 130
     finally:
-        progress.close()
-        if state is not None and chunks_since_save:
+        if progress is not None:
+            progress.close()
+        if state is not None and unsaved:
             store.save(done_updates, state)
         store.close()
     if status == 0:

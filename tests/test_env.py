@@ -314,3 +314,17 @@ def test_evaluation_mode_counts_collision_events_and_goes_on(env7):
         s = s2
     assert flags == [True, True, True, False, True]
     assert int(s.collisions) == 2
+
+
+def test_resets_skip_levels_whose_generation_failed(env7):
+    env, params = env7
+    keys = jax.random.split(jax.random.PRNGKey(3), 64)
+    reset_levels = jax.jit(jax.vmap(lambda k, p: env.reset(k, p)[1].level_id, in_axes=(0, None)))
+    drawn = np.asarray(reset_levels(keys, params))
+    assert len(set(drawn.tolist())) > 4  # all valid: the uniform draw over the 8 slots
+    valid = np.zeros(env.config.pool_size, bool)
+    valid[[2, 5]] = True
+    broken = params._replace(pool=params.pool._replace(levels=params.pool.levels._replace(valid=jnp.asarray(valid))))
+    got = np.asarray(reset_levels(keys, broken))
+    # Each draw moves on to the next valid slot: 0-2 -> 2, 3-5 -> 5, 6-7 -> 2 (cyclic).
+    np.testing.assert_array_equal(got, np.where((drawn >= 3) & (drawn <= 5), 5, 2))

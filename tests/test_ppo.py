@@ -134,6 +134,37 @@ def test_reward_scale_scales_the_learners_rewards_but_not_the_logged_returns():
     assert float(scaled_stats["return_sum"]) == pytest.approx(float(raw_stats["return_sum"]), rel=1e-6)
 
 
+def test_truncated_steps_are_bootstrapped_from_the_final_observation_and_terminated_ones_are_not():
+    """Oracle: the rollout replayed step by step in Python with the same keys. A time-limit ending adds
+    gamma * V(final observation), V taken with the LSTM carry after that step (not before it, and not
+    reset); an ending by collision or goal adds nothing."""
+    import dataclasses
+
+    env, env_params, net, ids, state, params = _tiny_rollout_setup(episode_steps=7)
+    cfg = dataclasses.replace(PPOConfig(rollout_steps=16), reward_scale=0.5)
+    hp = ppo.PPOHyper.from_config(cfg)
+    _, traj, _, _ = jax.jit(lambda st: ppo.rollout(env, net, params, env_params, st, jax.random.PRNGKey(2), ids,
+                                                   cfg, hp))(state)
+    space = env.action_space(env_params)
+    low, high = jnp.asarray(space.low), jnp.asarray(space.high)
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    apply = jax.jit(net.apply)
+    rs, want, kinds = state, [], []
+    for step_key in jax.random.split(jax.random.PRNGKey(2), cfg.rollout_steps):
+        keys = jax.vmap(jax.random.split)(ppo.env_keys(step_key, ids))
+        carry, mean, log_std, _ = apply(params, rs.carry, rs.obs, rs.start)
+        action = mean + jnp.exp(log_std) * jax.vmap(lambda k: jax.random.normal(k, mean.shape[1:]))(keys[:, 0])
+        obs, env_state, reward, terminated, truncated, info = step(keys[:, 1], rs.env_state,
+                                                                   networks.to_command(action, low, high), env_params)
+        _, _, _, final_value = apply(params, carry, info["final_observation"], jnp.zeros(len(ids), bool))
+        want.append(0.5 * np.asarray(reward) + np.where(np.asarray(truncated), cfg.gamma * np.asarray(final_value), 0))
+        kinds.append(np.where(np.asarray(truncated), 2, np.where(np.asarray(terminated), 1, 0)))
+        rs = rs._replace(env_state=env_state, obs=obs, start=terminated | truncated, carry=carry)
+    kinds = np.stack(kinds)
+    assert (kinds == 2).sum() >= 6  # every environment reached the 7-step limit at least once
+    np.testing.assert_allclose(np.asarray(traj.reward), np.stack(want), rtol=1e-5, atol=1e-6)
+
+
 def test_gaussian_log_prob_matches_the_formula():
     x, mean, log_std = jnp.array([0.3, -1.0]), jnp.array([0.0, 0.5]), jnp.array([-0.5, 0.2])
     std = np.exp(np.asarray(log_std))

@@ -247,10 +247,12 @@ def test_non_finite_training_stops_without_saving(tmp_path, compile_cache):
     assert not list((tmp_path / "nan" / "checkpoints").glob("[0-9]*"))
 
 
-def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path, compile_cache):
+@pytest.mark.parametrize("when", ["after a chunk", "while building"])
+def test_sigterm_saves_a_checkpoint_that_resumes(when, tmp_path, compile_cache):
     """`kill` (SIGTERM) stops a run like Ctrl-C: exit 130 after saving the updates done so far, even when
     the run was started as a background job (SIGINT ignored) and a checkpoint is written after every
-    chunk (a signal raising inside orbax's save broke it); the run then resumes from that checkpoint."""
+    chunk (a signal raising inside orbax's save broke it); the run then resumes from that checkpoint.
+    A signal while the pools are built (before the first chunk) saves update 0."""
     import signal
     import time
 
@@ -261,10 +263,11 @@ def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path, compile_cache):
                             stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
-        for line in proc.stdout:  # wait until a chunk has finished
-            if "steps/s" in line:
+        for line in proc.stdout:  # wait until a chunk has finished, or the run has started building
+            if ("steps/s" if when == "after a chunk" else "building level pools") in line:
                 break
-        time.sleep(1.0)
+        if when == "after a chunk":
+            time.sleep(1.0)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=300)
     finally:
@@ -272,8 +275,11 @@ def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path, compile_cache):
     assert proc.returncode == 130, err[-2000:]
     assert "interrupted (SIGTERM)" in err
     saved = sorted(int(p.name) for p in (tmp_path / "killed" / "checkpoints").glob("[0-9]*"))
-    assert saved and saved[-1] >= 2
-    assert [int(r["update"]) for r in read_metrics(tmp_path / "killed")][-1] >= saved[-1]
+    if when == "after a chunk":
+        assert saved and saved[-1] >= 2
+        assert [int(r["update"]) for r in read_metrics(tmp_path / "killed")][-1] >= saved[-1]
+    else:
+        assert saved == [0] and read_metrics(tmp_path / "killed") == []
     resumed = run_cli([f"resume={tmp_path / 'killed'}", f"total_steps={(saved[-1] + 2) * 256}"], compile_cache)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"resumed {tmp_path / 'killed'} at update {saved[-1]}" in resumed.stdout

@@ -2,10 +2,14 @@
 
 Two kinds of settings live here:
 
-* **static** settings change an array shape (map size, beam count, obstacle maxima, pool size). They are
-  part of the hashable `EnvConfig` that is closed over by jitted code; changing one recompiles.
+* **static** settings change an array shape (map size, beam count, obstacle maxima, pool size) or how
+  levels are generated (`MapConfig`). They are part of the hashable `EnvConfig` that is closed over by
+  jitted code; changing one recompiles.
 * **numbers** (the stage table, reward weights, robot limits, crowd speeds) are copied into `EnvParams`
-  (a pytree of arrays, see `env.py`) by `EnvConfig.to_params`; changing them does not recompile.
+  (a pytree of arrays, see `env.py`) by `NavEnv.default_params` / `params_with_pool`; changing them
+  does not recompile. The robot's radius and the crowd's dynamics (`CrowdConfig`) are static: the radius
+  sizes the clearance window and the inflation of every level, and the crowd model closes over its
+  constants.
 
 Sources of the defaults are given next to each field: "paper" = Kästner et al., "arena" = the public
 arena-rosnav code, "chosen" = our choice where both are silent.
@@ -55,12 +59,15 @@ class MapConfig:
     wall_thickness: float = 0.2  # m, indoor walls, chosen
     door_width: float = 1.0  # m, indoor doors, chosen (> 2 * robot radius with margin)
     max_walls: int = 3  # indoor: at most this many vertical and this many horizontal walls, static
+    wall_jitter: float = 0.2  # indoor walls sit at even spacing +- this fraction of it, chosen
     room_min: float = 3.0  # m, smallest room side in indoor maps, chosen
     spawn_margin: float = 0.15  # m of extra clearance for the robot's start and the goal, chosen
+    start_jitter: float = 0.45  # cells: the start is offset from its cell centre by up to this per axis
     num_spawn_points: int = 64  # free points per level where the crowd spawns and takes targets, static
     spawn_clearance: float = 0.5  # m, clearance of those points (> largest crowd radius), chosen
     max_generation_attempts: int = 16  # re-draws of a level whose start and goal cannot be joined
     num_clusters: int = 4  # obstacle clusters when a stage's cluster_spread > 0, static
+    cluster_margin: float = 0.2  # cluster centres are drawn in [margin, 1 - margin] x the map side
 
 
 @dataclasses.dataclass(frozen=True)
@@ -292,6 +299,9 @@ def _validate(cfg: EnvConfig) -> None:
         _fail("map.resolution", f"must be > 0, got {m.resolution}")
     if not 8 <= m.size <= 4096:
         _fail("map.size", f"must be in 8..4096 cells, got {m.size}")
+    for name in ("wall_jitter", "start_jitter", "cluster_margin"):
+        if not 0 <= getattr(m, name) < 0.5:
+            _fail(f"map.{name}", f"must be in [0, 0.5), got {getattr(m, name)}")
     if not 0 < m.obstacle_radius_min <= m.obstacle_radius_max:
         _fail("map.obstacle_radius_min", "need 0 < obstacle_radius_min <= obstacle_radius_max, got "
               f"{m.obstacle_radius_min}, {m.obstacle_radius_max}")

@@ -77,7 +77,7 @@ def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow) -> Level:
                 & (straight <= row.goal_distance_max))
     start_r, start_c = _sample_cell(k_start, start_ok)
     # Sub-cell jitter keeps poses off the grid lines; spawn_margin covers it (|jitter| < res / sqrt 2).
-    jitter = jax.random.uniform(k_jitter, (2,), minval=-0.45, maxval=0.45) * res
+    jitter = jax.random.uniform(k_jitter, (2,), minval=-cfg.map.start_jitter, maxval=cfg.map.start_jitter) * res
     heading = jax.random.uniform(k_heading, (), minval=-math.pi, maxval=math.pi)
     start = jnp.concatenate([_cell_centre(start_r, start_c, res) + jitter, heading[None]])
     # Crowd spawn points: free for the largest member and away from this level's (fixed) start.

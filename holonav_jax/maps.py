@@ -64,7 +64,8 @@ def _static_obstacles(key: jax.Array, cfg: MapConfig, side_m: jax.Array, count: 
     is_box = jax.random.uniform(k_kind, (n,)) < cfg.box_fraction
     half = jax.random.uniform(k_rad, (n, 2), minval=cfg.obstacle_radius_min, maxval=cfg.obstacle_radius_max)
     uniform = jax.random.uniform(k_pos, (n, 2), minval=0.0, maxval=1.0) * side_m
-    centres = jax.random.uniform(k_cluster, (cfg.num_clusters, 2), minval=0.2, maxval=0.8) * side_m
+    centres = jax.random.uniform(k_cluster, (cfg.num_clusters, 2), minval=cfg.cluster_margin,
+                                 maxval=1.0 - cfg.cluster_margin) * side_m
     clustered = centres[jnp.arange(n) % cfg.num_clusters] + cluster_spread * jax.random.normal(k_offset, (n, 2))
     centre = jnp.where(cluster_spread > 0, jnp.clip(clustered, 0.0, side_m), uniform)
     x, y = cell_centres(cfg.size, cfg.resolution)
@@ -76,11 +77,13 @@ def _static_obstacles(key: jax.Array, cfg: MapConfig, side_m: jax.Array, count: 
     return shape & (jnp.arange(n) < count)[:, None, None]
 
 
-def _wall_positions(key: jax.Array, count: jax.Array, lo: jax.Array, hi: jax.Array, max_walls: int) -> jax.Array:
-    """f32[max_walls]: `count` wall coordinates evenly spread over (lo, hi) with jitter; inactive = +inf."""
+def _wall_positions(key: jax.Array, count: jax.Array, lo: jax.Array, hi: jax.Array, max_walls: int,
+                    jitter_fraction: float) -> jax.Array:
+    """f32[max_walls]: `count` wall coordinates evenly spread over (lo, hi), each moved by up to
+    `jitter_fraction` of the spacing; inactive = +inf."""
     slots = jnp.arange(max_walls)
     spacing = (hi - lo) / (count + 1)
-    jitter = jax.random.uniform(key, (max_walls,), minval=-0.2, maxval=0.2) * spacing
+    jitter = jax.random.uniform(key, (max_walls,), minval=-jitter_fraction, maxval=jitter_fraction) * spacing
     pos = lo + (slots + 1) * spacing + jitter
     return jnp.where(slots < count, pos, jnp.inf)
 
@@ -99,9 +102,9 @@ def _walls(key: jax.Array, cfg: MapConfig, side_m: jax.Array, extent_x: jax.Arra
     max_fit_y = jnp.floor(side_m / cfg.room_min) - 1
     nv = jnp.minimum(jax.random.randint(k_nv, (), 1, mw + 1), max_fit_x).astype(jnp.int32)
     nh = jnp.minimum(jax.random.randint(k_nh, (), 1, mw + 1), max_fit_y).astype(jnp.int32)
-    vx = _wall_positions(k_pv, nv, 0.0, extent_x, mw)
+    vx = _wall_positions(k_pv, nv, 0.0, extent_x, mw, cfg.wall_jitter)
     vx = jnp.concatenate([vx, jnp.where(closing_wall, extent_x, jnp.inf)[None]])  # [mw + 1]
-    hy = _wall_positions(k_ph, nh, 0.0, side_m, mw)  # [mw]
+    hy = _wall_positions(k_ph, nh, 0.0, side_m, mw, cfg.wall_jitter)  # [mw]
     x, y = cell_centres(cfg.size, cfg.resolution)
     half_t = 0.5 * cfg.wall_thickness
     half_d = 0.5 * cfg.door_width

@@ -167,7 +167,7 @@ def make_init(prog: Program):
     stage = jnp.int32(prog.cfg.curriculum.start_stage)
     # lax.map, not vmap: under vmap the orthogonal initialiser's QR becomes a batched LAPACK call, and on
     # jaxlib 0.10.2's CPU backend two batched QRs running at once can deadlock the intra-op thread pool
-    # (each waits in ParallelBatchMap for work queued behind the other; experiments/repro_num_seeds_hang.py).
+    # (each waits in ParallelBatchMap for work queued behind the other; experiments/repro_batched_qr_deadlock.py).
     def per_seed(keys, table, st):
         return jax.lax.map(lambda k: init_seed(prog, k, table, st), keys)
 

@@ -47,7 +47,7 @@ class EnvParams(NamedTuple):
     stage: jax.Array  # int32: stage the pool was last (re)built for
     reward: RewardParams  # reward weights
     robot: RobotLimits  # velocity limits, goal radius, dt
-    max_steps: jax.Array  # int32: steps until an episode is truncated
+    max_steps: jax.Array  # int32: steps until truncation (the trainer's pool reserve is sized for episode_steps)
     subgoal_lookahead: jax.Array  # f32 metres along the plan
     replan_distance: jax.Array  # f32 metres from the plan beyond which it is re-traced from the robot
     pool_reserve: jax.Array  # int32 pool slots next in line for `refresh_pool` that resets skip (see reset)

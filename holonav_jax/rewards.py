@@ -17,7 +17,11 @@ from holonav_jax.config import RewardConfig
 
 
 class RewardParams(NamedTuple):
-    """Reward weights (part of `EnvParams`; changing them does not recompile)."""
+    """Reward weights (part of `EnvParams`; changing them does not recompile).
+
+    The environment measures clearance exactly only up to the reach of `EnvConfig.window_cells`, which
+    the config's safe distance (and gate margin, with gating) sets: raise those in the config, not here.
+    """
 
     goal: jax.Array
     collision: jax.Array

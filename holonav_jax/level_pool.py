@@ -100,17 +100,20 @@ def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage:
     """A random level of `stage` (jittable). Redrawn up to `map.max_generation_attempts` times until
     its start reaches its goal; `valid` is False only if every attempt failed (callers check it)."""
     row = stage_row(stages, stage)
-    first = _attempt(jax.random.fold_in(key, 0), cfg, row)
 
     def cond(carry):
         attempt, level = carry
-        return (~level.valid) & (attempt < cfg.map.max_generation_attempts)
+        return (attempt == 0) | ((~level.valid) & (attempt < cfg.map.max_generation_attempts))
 
     def body(carry):
         attempt, _ = carry
         return attempt + 1, _attempt(jax.random.fold_in(key, attempt), cfg, row)
 
-    _, level = jax.lax.while_loop(cond, body, (jnp.int32(1), first))
+    # One traced attempt, inside the loop (a first attempt outside it would be compiled a second time);
+    # the loop starts from a placeholder level that the first iteration always replaces.
+    placeholder = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
+                                         jax.eval_shape(lambda k: _attempt(k, cfg, row), key))
+    _, level = jax.lax.while_loop(cond, body, (jnp.int32(0), placeholder))
     return level._replace(stage=jnp.asarray(stage, jnp.int32))
 
 

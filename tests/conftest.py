@@ -31,6 +31,18 @@ def pytest_configure(config):
                       float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
+# Tests that share one of these costly module-scoped fixtures run on the same pytest-xdist worker
+# (`--dist loadgroup`), so each fixture is built once; the other tests are spread over the workers.
+SHARED_FIXTURES = ("cli_runs", "cli_variants", "tiny_program", "cli_out", "network", "pools")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        for name in SHARED_FIXTURES:
+            if name in item.fixturenames:
+                item.add_marker(pytest.mark.xdist_group(name))
+
+
 def pytest_unconfigure(config):
     for path in _OWN_CACHE:
         shutil.rmtree(path, ignore_errors=True)

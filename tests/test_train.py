@@ -140,23 +140,35 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------------------ CLI end to end
+def _straight_run(root: Path, cache: str) -> subprocess.CompletedProcess:
+    return run_cli([*TINY, f"runs_dir={root}", "name=straight", "total_steps=1024"], cache)
+
+
 @pytest.fixture(scope="module")
 def cli_runs(tmp_path_factory, compile_cache):
-    """A straight 2-chunk run, a 1-chunk run resumed to 2 chunks, the straight run on 2 devices, and the
-    straight run with 2 seeds in one program."""
+    """A straight 2-chunk run, and a 1-chunk run resumed to 2 chunks."""
     root = tmp_path_factory.mktemp("runs")
-    base = [*TINY, f"runs_dir={root}"]
-    straight = run_cli([*base, "name=straight", "total_steps=1024"], compile_cache)
-    half = run_cli([*base, "name=half", "total_steps=512"], compile_cache)
+    straight = _straight_run(root, compile_cache)
+    half = run_cli([*TINY, f"runs_dir={root}", "name=half", "total_steps=512"], compile_cache)
     resumed = run_cli([f"resume={root / 'half'}", "total_steps=1024"], compile_cache)
-    two = run_cli([*base, "name=two_devices", "total_steps=1024"], compile_cache, devices=2)
-    seeds = run_cli([*base, "name=two_seeds", "num_seeds=2", "total_steps=1024"], compile_cache)
-    return root, {"straight": straight, "half": half, "resumed": resumed, "two_devices": two, "two_seeds": seeds}
+    return root, {"straight": straight, "half": half, "resumed": resumed}
+
+
+@pytest.fixture(scope="module")
+def cli_variants(tmp_path_factory, compile_cache):
+    """The straight run of `cli_runs`, again (a fixture of its own, so that pytest-xdist can run the two
+    groups side by side), on 2 devices, and with 2 seeds in one program."""
+    root = tmp_path_factory.mktemp("variants")
+    straight = _straight_run(root, compile_cache)
+    base = [*TINY, f"runs_dir={root}", "total_steps=1024"]
+    two = run_cli([*base, "name=two_devices"], compile_cache, devices=2)
+    seeds = run_cli([*base, "name=two_seeds", "num_seeds=2"], compile_cache)
+    return root, {"straight": straight, "two_devices": two, "two_seeds": seeds}
 
 
 def test_cli_writes_config_metrics_checkpoints(cli_runs):
     root, procs = cli_runs
-    for name in ("straight", "half", "two_devices"):
+    for name in ("straight", "half"):
         assert procs[name].returncode == 0, procs[name].stderr[-3000:]
     run = root / "straight"
     assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).num_envs == 16
@@ -185,11 +197,13 @@ def _close(a: dict, b: dict, keys, rtol: float) -> bool:
     return True
 
 
-def test_two_devices_give_the_same_result_as_one(cli_runs):
+def test_two_devices_give_the_same_result_as_one(cli_variants):
     """The same per-environment random streams and (strided) minibatches however the environments are
     split; only the order of floating-point sums differs. `grad_norm` checks that the gradients are
     averaged over the devices, not summed (Adam alone would hide a constant factor)."""
-    root, _ = cli_runs
+    root, procs = cli_variants
+    for name in ("straight", "two_devices"):
+        assert procs[name].returncode == 0, procs[name].stderr[-3000:]
     one, two = read_metrics(root / "straight"), read_metrics(root / "two_devices")
     for a, b in zip(one, two, strict=True):
         for key in ("episodes", "stage"):
@@ -199,10 +213,10 @@ def test_two_devices_give_the_same_result_as_one(cli_runs):
                       1e-3), (a, b)
 
 
-def test_seeds_in_one_program_train_independently(cli_runs):
+def test_seeds_in_one_program_train_independently(cli_variants):
     """`num_seeds=2` (seeds 0 and 1): seed 0 reproduces the one-seed run with the same seed (the seed
     vmap changes only the rounding of batched ops), and seed 1 is a different run."""
-    root, procs = cli_runs
+    root, procs = cli_variants
     assert procs["two_seeds"].returncode == 0, procs["two_seeds"].stderr[-3000:]
     rows = read_metrics(root / "two_seeds")
     by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in (0, 1)}
@@ -288,7 +302,7 @@ def test_sigterm_saves_a_checkpoint_that_resumes(when, tmp_path, compile_cache):
 def test_plots_draw_the_training_figures(cli_runs, tmp_path):
     from holonav_jax import plots
     root, _ = cli_runs
-    assert plots.main([str(root / "straight"), str(root / "two_devices"), "--out", str(tmp_path)]) == 0
+    assert plots.main([str(root / "straight"), str(root / "half"), "--out", str(tmp_path)]) == 0
     for name in ("training_success.png", "training_stage.png", "reward_terms.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert plots.main([str(tmp_path / "missing"), "--out", str(tmp_path)]) == 2

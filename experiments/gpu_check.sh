@@ -25,8 +25,9 @@ export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
   python3 -c "import jax; print('jax', jax.__version__, jax.devices())"; } 2>&1 | tee "$OUT/gpu.txt"
 
-# Correctness on the GPU first: laser, planner, environment, PPO maths, learning (in-process tests).
-timeout 300 python3 -m pytest -q -x tests/test_lidar.py tests/test_planner.py tests/test_env.py \
+# Correctness on the GPU first: laser, planner, environment, PPO maths, learning (in-process tests),
+# in one process (pyproject's addopts ask for pytest-xdist workers, which would share the one GPU).
+timeout 300 python3 -m pytest -q -x -p no:xdist -o addopts=-ra tests/test_lidar.py tests/test_planner.py tests/test_env.py \
     tests/test_ppo.py tests/test_learning.py 2>&1 | tee "$OUT/tests.log"
 
 timeout 240 python3 experiments/bench_train.py preset=gpu --chunks 3 2>&1 | tee "$OUT/bench_gpu.md"

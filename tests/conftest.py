@@ -37,6 +37,8 @@ SHARED_FIXTURES = ("cli_runs", "cli_variants", "tiny_program", "cli_out", "netwo
 
 
 def pytest_collection_modifyitems(config, items):
+    if not config.pluginmanager.hasplugin("xdist"):  # e.g. `-p no:xdist` on the GPU check
+        return
     for item in items:
         for name in SHARED_FIXTURES:
             if name in item.fixturenames:

@@ -1,0 +1,176 @@
+"""Paired comparison of planners on the same evaluation episodes, from `episodes.csv` files.
+
+    python experiments/paired_eval.py docs/eval_30M/seed0/episodes.csv docs/eval_30M/agents45_seed0/episodes.csv \
+        --scenario clusters --metric path_length --reference "agent 2 (agent2_30M)"
+
+`python -m holonav_jax.evaluate` draws a scenario's episodes from the scenario's seed alone, so two
+evaluations with the same `episodes` and `max_steps` run every planner on the same starts, goals and
+obstacles. Comparing planners episode by episode then removes the variation between episodes, which
+the per-planner intervals of `results.md` carry in full.
+
+- `success` (and the other 0/1 rates): the difference of the rates, with the exact two-sided McNemar
+  test on the discordant episodes (one planner succeeds, the other does not).
+- every other metric: the mean of the per-episode differences A - B with a 95 % normal interval and a
+  two-sided p-value. Episodes count only where both values are defined, and by default only where
+  both planners succeeded (`--all-episodes` drops that condition), since a collision ends a path early.
+
+Prints one markdown table. A p-value is per comparison: with many comparisons, expect some small ones
+by chance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import math
+import sys
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+_Z95 = 1.959963984540054
+RATE_METRICS = ("success", "timeout")
+
+
+class Comparison(NamedTuple):
+    first: str
+    second: str
+    scenario: str
+    pairs: int  # episodes compared
+    mean_first: float
+    mean_second: float
+    difference: float  # first - second
+    low: float  # 95 % interval of the difference (NaN for rates: the test is exact instead)
+    high: float
+    p_value: float
+
+
+class InputError(ValueError):
+    """Episodes that cannot be paired: raised with a message that names the planner or scenario."""
+
+
+def read_episodes(paths: list[Path]) -> dict[tuple[str, str], dict[int, dict[str, float]]]:
+    """{(planner, scenario): {episode: {metric: value}}} over every file; a planner may be in one file only."""
+    table: dict[tuple[str, str], dict[int, dict[str, float]]] = {}
+    origin: dict[tuple[str, str], Path] = {}
+    for path in paths:
+        if not path.is_file():
+            raise InputError(f"{path}: no such file (pass the episodes.csv of an evaluation)")
+        with path.open() as f:
+            for row in csv.DictReader(f):
+                key = (row["planner"], row["scenario"])
+                if key in origin and origin[key] != path:
+                    raise InputError(f"planner {key[0]!r} on {key[1]} is in both {origin[key]} and {path}: "
+                                     "pass evaluations of one seed set, or rename the runs")
+                origin[key] = path
+                values = {k: float(v) for k, v in row.items() if k not in ("planner", "scenario", "episode")}
+                table.setdefault(key, {})[int(row["episode"])] = values
+    return table
+
+
+def mcnemar_p(only_first: int, only_second: int) -> float:
+    """Exact two-sided McNemar p-value: discordant counts against Binomial(n, 1/2)."""
+    n = only_first + only_second
+    if n == 0:
+        return 1.0
+    k = min(only_first, only_second)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def compare(first: dict[int, dict[str, float]], second: dict[int, dict[str, float]], metric: str,
+            both_succeeded: bool) -> tuple[int, float, float, float, float, float, float]:
+    """(pairs, mean first, mean second, difference, low, high, p) over the episodes both planners ran."""
+    episodes = sorted(first)
+    if sorted(second) != episodes:
+        raise InputError("the two planners ran different episodes (evaluate both with the same `episodes`)")
+    a = np.array([first[e][metric] for e in episodes])
+    b = np.array([second[e][metric] for e in episodes])
+    if metric in RATE_METRICS:
+        only_first, only_second = int(np.sum((a == 1) & (b == 0))), int(np.sum((a == 0) & (b == 1)))
+        return (len(a), float(a.mean()), float(b.mean()), float(a.mean() - b.mean()), math.nan, math.nan,
+                mcnemar_p(only_first, only_second))
+    keep = np.isfinite(a) & np.isfinite(b)
+    if both_succeeded:
+        keep &= np.array([first[e]["success"] == 1 and second[e]["success"] == 1 for e in episodes])
+    a, b = a[keep], b[keep]
+    n = len(a)
+    if n < 2:
+        return n, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
+    d = a - b
+    mean = float(d.mean())
+    sd = float(d.std(ddof=1))
+    half = _Z95 * sd / math.sqrt(n)
+    if sd > 0:
+        p = math.erfc(abs(mean) / (sd / math.sqrt(n)) / math.sqrt(2.0))  # two-sided, normal approximation
+    else:  # every difference equal: no doubt either way
+        p = 1.0 if mean == 0 else 0.0
+    return n, float(a.mean()), float(b.mean()), mean, mean - half, mean + half, p
+
+
+def comparisons(table, metric: str, scenarios: list[str] | None, reference: str | None,
+                both_succeeded: bool) -> list[Comparison]:
+    """Every pair of planners (or each against `reference`) on each scenario they share."""
+    planners = sorted({p for p, _ in table})
+    all_scenarios = sorted({s for _, s in table})
+    for s in scenarios or []:
+        if s not in all_scenarios:
+            raise InputError(f"--scenario: {s!r} is in none of the files (they have {', '.join(all_scenarios)})")
+    if reference is not None and reference not in planners:
+        raise InputError(f"--reference: {reference!r} is in none of the files (planners: {', '.join(planners)})")
+    some_row = next(iter(next(iter(table.values())).values()))
+    if metric not in some_row:
+        raise InputError(f"--metric: {metric!r} is not a column (columns: {', '.join(some_row)})")
+    if reference is None:
+        pairs = list(itertools.combinations(planners, 2))
+    else:
+        pairs = [(p, reference) for p in planners if p != reference]
+    out = []
+    for scenario in scenarios or all_scenarios:
+        for first, second in pairs:
+            if (first, scenario) not in table or (second, scenario) not in table:
+                continue
+            try:
+                stats = compare(table[first, scenario], table[second, scenario], metric, both_succeeded)
+            except InputError as err:
+                raise InputError(f"{first} against {second} on {scenario}: {err}") from None
+            out.append(Comparison(first, second, scenario, *stats))
+    return out
+
+
+def markdown(rows: list[Comparison], metric: str) -> str:
+    """One table row per comparison; rates get the McNemar p, other metrics an interval and a p."""
+    rate = metric in RATE_METRICS
+    tail = "McNemar p (exact)" if rate else "95 % interval of A - B | p"
+    lines = [f"| scenario | A | B | episodes | {metric} A | {metric} B | A - B | {tail} |",
+             "|---|---|---|---|---|---|---|" + ("---|" if rate else "---|---|")]
+    for r in rows:
+        stats = f"{r.p_value:.3g}" if rate else f"[{r.low:+.3f}, {r.high:+.3f}] | {r.p_value:.3g}"
+        lines.append(f"| {r.scenario} | {r.first} | {r.second} | {r.pairs} | {r.mean_first:.3f} | "
+                     f"{r.mean_second:.3f} | {r.difference:+.3f} | {stats} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("files", nargs="+", type=Path, help="episodes.csv files of evaluations with the same episodes")
+    ap.add_argument("--metric", default="success", help="a column of episodes.csv (default: success)")
+    ap.add_argument("--scenario", action="append", help="scenario to compare on (repeatable; default: all)")
+    ap.add_argument("--reference", help="compare every planner with this one (default: every pair)")
+    ap.add_argument("--all-episodes", action="store_true",
+                    help="for metrics other than rates, count episodes that a planner failed as well")
+    args = ap.parse_args(argv)
+    try:
+        rows = comparisons(read_episodes(args.files), args.metric, args.scenario, args.reference,
+                           both_succeeded=not args.all_episodes)
+    except InputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(markdown(rows, args.metric))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

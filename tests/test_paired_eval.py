@@ -1,0 +1,74 @@
+"""experiments/paired_eval.py: paired statistics against hand-computed cases, and its input errors."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from experiments import paired_eval
+
+COLUMNS = ["planner", "scenario", "episode", "success", "path_length"]
+
+
+def write_episodes(path, rows):
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS)
+        w.writeheader()
+        w.writerows(dict(zip(COLUMNS, r)) for r in rows)
+    return path
+
+
+def test_mcnemar_exact_p_values_by_hand():
+    # 5 discordant episodes all one way: P(X = 0) = 1/32 on each side
+    assert paired_eval.mcnemar_p(0, 5) == pytest.approx(2 / 32)
+    assert paired_eval.mcnemar_p(4, 1) == pytest.approx(2 * (1 + 5) / 32)
+    assert paired_eval.mcnemar_p(3, 3) == 1.0  # the doubled tail passes 1 and is capped
+    assert paired_eval.mcnemar_p(0, 0) == 1.0  # no discordant episode: no evidence
+
+
+def test_path_difference_counts_only_episodes_both_succeeded(tmp_path):
+    # episode 2: A collided after 3 m, a shorter "path" that must not count
+    rows = [("A", "s", 0, 1, 10.0), ("A", "s", 1, 1, 12.0), ("A", "s", 2, 0, 3.0), ("A", "s", 3, 1, 11.0),
+            ("B", "s", 0, 1, 11.0), ("B", "s", 1, 1, 12.5), ("B", "s", 2, 1, 14.0), ("B", "s", 3, 1, 13.0)]
+    table = paired_eval.read_episodes([write_episodes(tmp_path / "e.csv", rows)])
+    (row,) = paired_eval.comparisons(table, "path_length", None, None, both_succeeded=True)
+    d = np.array([-1.0, -0.5, -2.0])
+    half = 1.959963984540054 * d.std(ddof=1) / math.sqrt(3)
+    assert (row.first, row.second, row.pairs) == ("A", "B", 3)
+    assert (row.mean_first, row.mean_second) == pytest.approx((11.0, 12.166666666666666))
+    assert row.difference == pytest.approx(d.mean())
+    assert (row.low, row.high) == pytest.approx((d.mean() - half, d.mean() + half))
+    z = abs(d.mean()) / (d.std(ddof=1) / math.sqrt(3))
+    assert row.p_value == pytest.approx(math.erfc(z / math.sqrt(2)))
+
+    (every,) = paired_eval.comparisons(table, "path_length", None, None, both_succeeded=False)
+    assert every.pairs == 4 and every.difference == pytest.approx(np.mean([-1.0, -0.5, -11.0, -2.0]))
+
+
+def test_success_difference_uses_the_discordant_episodes(tmp_path):
+    a = [1, 1, 1, 1, 1, 0, 1]
+    b = [1, 0, 0, 0, 1, 0, 0]  # A alone succeeds in 4 episodes, B alone in none
+    rows = [("A", "s", i, v, 10.0) for i, v in enumerate(a)] + [("B", "s", i, v, 10.0) for i, v in enumerate(b)]
+    table = paired_eval.read_episodes([write_episodes(tmp_path / "e.csv", rows)])
+    (row,) = paired_eval.comparisons(table, "success", ["s"], "B", both_succeeded=True)
+    assert row.pairs == 7 and row.difference == pytest.approx(6 / 7 - 2 / 7)
+    assert row.p_value == pytest.approx(2 / 16)
+    assert "| s | A | B | 7 | 0.857 | 0.286 | +0.571 | 0.125 |" in paired_eval.markdown([row], "success")
+
+
+def test_bad_input_is_named(tmp_path, capsys):
+    first = write_episodes(tmp_path / "one.csv", [("A", "s", 0, 1, 1.0), ("B", "s", 0, 1, 2.0)])
+    clash = write_episodes(tmp_path / "two.csv", [("A", "s", 0, 1, 1.0)])
+    other = write_episodes(tmp_path / "three.csv", [("C", "s", 5, 1, 1.0)])
+    with pytest.raises(paired_eval.InputError, match="'A' on s is in both"):
+        paired_eval.read_episodes([first, clash])
+    with pytest.raises(paired_eval.InputError, match="different episodes"):
+        paired_eval.comparisons(paired_eval.read_episodes([first, other]), "success", None, None, True)
+    assert paired_eval.main([str(first), "--metric", "pathlen"]) == 2
+    assert "--metric: 'pathlen'" in capsys.readouterr().err
+    assert paired_eval.main([str(first), "--reference", "Z"]) == 2
+    assert "--reference: 'Z'" in capsys.readouterr().err
+    assert paired_eval.main([str(first), "--scenario", "x"]) == 2
+    assert "--scenario: 'x'" in capsys.readouterr().err
+    assert paired_eval.main([str(tmp_path / "missing.csv")]) == 2

@@ -118,19 +118,47 @@ def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage:
 
 
 # Levels generated side by side inside `lax.map` (bounds the memory of the O(n^3) distance transform).
-_GENERATION_BATCH = 8
+GENERATION_BATCH = 8
 
 
 def generate_levels(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array, count: int) -> Level:
     """`count` levels of `stage`, stacked (jittable)."""
     keys = jax.random.split(key, count)
     return jax.lax.map(lambda k: generate_level(k, cfg, stages, stage), keys,
-                       batch_size=min(count, _GENERATION_BATCH))
+                       batch_size=min(count, GENERATION_BATCH))
 
 
 def build_pool(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array) -> LevelPool:
     """A full pool of `cfg.pool_size` fresh levels of `stage` (jittable: a stage switch calls it)."""
     return LevelPool(levels=generate_levels(key, cfg, stages, stage, cfg.pool_size), cursor=jnp.int32(0))
+
+
+def replace_levels(pool: LevelPool, keys: jax.Array, count: jax.Array, first_slot: jax.Array, cfg: EnvConfig,
+                   stages: maps.StageRow, stage: jax.Array, batch: int) -> LevelPool:
+    """`pool` with its next `count` levels replaced by fresh ones of `stage` (jittable).
+
+    Level i is drawn from `keys[i]` into slot `(first_slot + i) % pool_size`, for i < `count` (traced,
+    at most `len(keys)`); the cursor moves to the slot after the last one written. The levels are made
+    `batch` (static) at a time in one loop with a traced trip count, so one compiled copy of level
+    generation serves both a refresh of a few levels and a rebuild of the whole pool. A level depends
+    only on its key: the same keys give the same levels as `generate_levels`.
+    """
+    size, last_key = cfg.pool_size, keys.shape[0] - 1
+
+    def cond(carry):
+        done, _ = carry
+        return done < count
+
+    def body(carry):
+        done, levels = carry
+        index = done + jnp.arange(batch)
+        fresh = jax.vmap(lambda k: generate_level(k, cfg, stages, stage))(keys[jnp.minimum(index, last_key)])
+        slots = jnp.where(index < count, (first_slot + index) % size, size)  # past `count`: dropped
+        levels = jax.tree_util.tree_map(lambda old, new: old.at[slots].set(new, mode="drop"), levels, fresh)
+        return done + batch, levels
+
+    _, levels = jax.lax.while_loop(cond, body, (jnp.int32(0), pool.levels))
+    return LevelPool(levels=levels, cursor=(first_slot + count) % size)
 
 
 def refresh_pool(key: jax.Array, pool: LevelPool, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array,

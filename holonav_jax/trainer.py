@@ -1,7 +1,8 @@
 """The jitted training program: state, one update, a chunk of K updates, sharding and seeds.
 
     TrainState --update--> TrainState: rollout -> GAE -> PPO epochs -> statistics -> curriculum ->
-    pool refresh (a few levels) -> stage switch (whole pool rebuilt, every episode restarted).
+    pool renewal (a few levels refreshed, or at a stage switch the whole pool rebuilt, in one loop) ->
+    every episode restarted after a switch.
 
 `make_chunk` wraps `update` in `lax.scan` (K updates), `vmap` over seeds and `shard_map`
 over devices (axis "env": environments split, parameters and level pool replicated, gradients and
@@ -18,7 +19,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from holonav_jax import curriculum, networks, ppo
+from holonav_jax import curriculum, level_pool, networks, ppo
 from holonav_jax import env as env_lib
 from holonav_jax.curriculum import CurriculumState
 from holonav_jax.env import EnvParams, NavEnv
@@ -90,8 +91,9 @@ def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
 
 
-def update(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
-    """One PPO update of one seed on this device's environments (inside shard_map and the seed vmap)."""
+def update(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Array], jax.Array]:
+    """One PPO update of one seed on this device's environments (inside shard_map and the seed vmap):
+    (state, metrics, the key of this update's pool refresh). The pool is renewed after it (`renew_pool`)."""
     cfg, env, network = prog.cfg, prog.env, prog.network
     key, k_roll, k_epochs, k_pool = jax.random.split(ts.key, 4)
     env_ids = _local_env_ids(cfg, jax.lax.axis_index(ENV_AXIS))
@@ -113,42 +115,55 @@ def update(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Arr
     # start with the next rollout (`start`) do.
     rollout = rollout._replace(sample_armed=jnp.where(decided, rollout.start, rollout.sample_armed),
                                sampled=jnp.where(decided, 0, rollout.sampled))
-    env_params = ts.env_params
-    if cfg.curriculum.refresh_levels:
-        env_params = env_lib.refresh_pool(env, k_pool, env_params, cfg.curriculum.refresh_levels)
-
     metrics = {**stats, **losses, "stage": stage, "next_stage": next_stage,
-               "finite": _all_finite(params) & jnp.isfinite(losses["loss"]),
-               "invalid_levels": jnp.sum(~env_params.pool.levels.valid)}
-    new = ts._replace(params=params, opt_state=opt_state, rollout=rollout, env_params=env_params, curriculum=cur,
-                      key=key, update=ts.update + 1)
-    return new, metrics
+               "finite": _all_finite(params) & jnp.isfinite(losses["loss"])}
+    new = ts._replace(params=params, opt_state=opt_state, rollout=rollout, curriculum=cur, key=key,
+                      update=ts.update + 1)
+    return new, metrics, k_pool
 
 
-def switch_stage(prog: Program, ts: TrainState, next_stage: jax.Array) -> TrainState:
-    """`ts` moved to `next_stage`: the pool rebuilt for it and every environment reset (one seed)."""
-    key, k_pool, k_reset = jax.random.split(ts.key, 3)
-    env_params = env_lib.rebuild_pool(prog.env, k_pool, ts.env_params, next_stage)
-    env_ids = _local_env_ids(prog.cfg, jax.lax.axis_index(ENV_AXIS))
-    rollout = ppo.initial_rollout_state(prog.env, env_params, prog.cfg.network, k_reset, env_ids)
-    return ts._replace(env_params=env_params, rollout=rollout, key=key)
+def renew_pool(prog: Program, ts: TrainState, refresh_key: jax.Array, switched: jax.Array,
+               next_stage: jax.Array) -> tuple[TrainState, jax.Array]:
+    """One seed's pool after an update: `curriculum.refresh_levels` fresh levels of its stage (round
+    robin), or at a stage switch the whole pool rebuilt for `next_stage`. Both go through one
+    `level_pool.replace_levels` loop, so the program holds a single copy of level generation.
+    Returns (state, the key that restarts the episodes of a switched seed)."""
+    cfg, env_params = prog.cfg, ts.env_params
+    size, count = cfg.env.pool_size, cfg.curriculum.refresh_levels
+    key, k_rebuild, k_restart = jax.random.split(ts.key, 3)
+    rebuild_keys = jax.random.split(k_rebuild, size)
+    refresh_keys = jnp.concatenate([jax.random.split(refresh_key, count), rebuild_keys[count:]])  # padding unused
+    pool = level_pool.replace_levels(
+        env_params.pool, jnp.where(switched, rebuild_keys, refresh_keys), jnp.where(switched, size, count),
+        jnp.where(switched, 0, env_params.pool.cursor), prog.env.config, env_params.stages,
+        jnp.where(switched, next_stage, env_params.stage), batch=count or min(size, level_pool.GENERATION_BATCH))
+    env_params = env_params._replace(pool=pool, stage=jnp.where(switched, next_stage, env_params.stage))
+    return ts._replace(env_params=env_params, key=jnp.where(switched, key, ts.key)), k_restart
 
 
 def update_seeds(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
-    """One update of every seed (leading axis S), then the stage switch of the seeds that earned one.
+    """One update of every seed (leading axis S), its pool renewal, and the restart of every episode of
+    the seeds that switched stage.
 
-    Rebuilding a pool is costly, so it runs only when some seed switches: under the seed vmap a cond on
-    a per-seed flag would become a select and rebuild every update.
+    Restarting is costly, so it runs only when some seed switches: under the seed vmap a cond on a
+    per-seed flag would become a select and restart every update.
     """
-    ts, metrics = jax.vmap(lambda s: update(prog, s))(ts)
+    ts, metrics, refresh_keys = jax.vmap(lambda s: update(prog, s))(ts)
     switched = metrics["next_stage"] != metrics["stage"]
+    ts, restart_keys = jax.vmap(lambda s, k, sw, st: renew_pool(prog, s, k, sw, st))(
+        ts, refresh_keys, switched, metrics["next_stage"])
+    metrics["invalid_levels"] = jnp.sum(~ts.env_params.pool.levels.valid, axis=1)
+    env_ids = _local_env_ids(prog.cfg, jax.lax.axis_index(ENV_AXIS))
 
-    def switch(ts):
-        moved = jax.vmap(lambda s, stage: switch_stage(prog, s, stage))(ts, metrics["next_stage"])
-        return jax.tree_util.tree_map(
-            lambda new, old: jnp.where(switched.reshape(switched.shape + (1,) * (new.ndim - 1)), new, old), moved, ts)
+    def restart(ts):
+        fresh = jax.vmap(lambda p, k: ppo.initial_rollout_state(prog.env, p, prog.cfg.network, k, env_ids))(
+            ts.env_params, restart_keys)
+        rollout = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(switched.reshape(switched.shape + (1,) * (new.ndim - 1)), new, old),
+            fresh, ts.rollout)
+        return ts._replace(rollout=rollout)
 
-    return jax.lax.cond(jnp.any(switched), switch, lambda ts: ts, ts), metrics
+    return jax.lax.cond(jnp.any(switched), restart, lambda ts: ts, ts), metrics
 
 
 def state_specs(state: TrainState) -> TrainState:

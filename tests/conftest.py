@@ -33,7 +33,8 @@ def pytest_configure(config):
 
 # Tests that share one of these costly module-scoped fixtures run on the same pytest-xdist worker
 # (`--dist loadgroup`), so each fixture is built once; the other tests are spread over the workers.
-SHARED_FIXTURES = ("cli_runs", "cli_variants", "tiny_program", "cli_out", "network", "pools")
+SHARED_FIXTURES = ("cli_runs", "cli_variants", "tiny_program", "cli_out", "network", "pools",
+                   "tiny_rollout")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -91,3 +92,11 @@ def tree_allclose(a, b, atol=1e-5) -> bool:
     leaves_a, leaves_b = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
     return len(leaves_a) == len(leaves_b) and all(
         np.allclose(np.asarray(x), np.asarray(y), atol=atol, equal_nan=True) for x, y in zip(leaves_a, leaves_b))
+
+
+def tree_equal(a, b) -> bool:
+    """Same structure and bit-identical leaves (NaN equal to NaN)."""
+    leaves_a, leaves_b = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(leaves_a) == len(leaves_b) and all(
+        np.array_equal(np.asarray(x), np.asarray(y), equal_nan=np.asarray(x).dtype.kind == "f")
+        for x, y in zip(leaves_a, leaves_b))

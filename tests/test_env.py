@@ -11,9 +11,9 @@ import pytest
 
 import holonav_jax
 from holonav_jax import env as env_lib
-from holonav_jax import lidar, rewards
-from tests import oracles
-from tests.conftest import tree_allclose
+from holonav_jax import level_pool, lidar, rewards
+from tests import jitted, oracles
+from tests.conftest import tree_allclose, tree_equal
 
 
 # ------------------------------------------------------------------------------------- bad input
@@ -56,15 +56,6 @@ def full_scan(params, level_id, pose, circles):
     return np.asarray(lidar.scan(occupied, 0.1, pose, 360, 3.5, circles))
 
 
-_step = {}
-
-
-def jit_step(env):
-    if env not in _step:
-        _step[env] = jax.jit(env.step)
-    return _step[env]
-
-
 # ------------------------------------------------------------------------------------- reset / step
 def test_reset_observation_is_the_scan_at_the_start(env7):
     env, params = env7
@@ -86,7 +77,7 @@ def test_step_observation_matches_the_oracle_laser(env7):
     key = jax.random.PRNGKey(7)
     for _ in range(5):
         key, k = jax.random.split(key)
-        obs, state, *_ = jit_step(env)(k, state, jnp.array([0.5, 0.4]), params)
+        obs, state, *_ = jitted.step(env)(k, state, jnp.array([0.5, 0.4]), params)
     occupied = np.asarray(params.pool.levels.occupied[state.level_id])
     circles = np.asarray(state.crowd.circles())
     want = oracles.laser(occupied, 0.1, np.asarray(state.pose, np.float64), 360, 3.5, circles.astype(np.float64))
@@ -95,9 +86,9 @@ def test_step_observation_matches_the_oracle_laser(env7):
 
 def test_reward_terms_sum_to_reward_and_outcomes_are_flags(env7):
     env, params = env7
-    _, state = env.reset(jax.random.PRNGKey(0), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
     action = jnp.array([0.6, 0.0])
-    _, _, reward, terminated, truncated, info = jit_step(env)(jax.random.PRNGKey(1), state, action, params)
+    _, _, reward, terminated, truncated, info = jitted.step(env)(jax.random.PRNGKey(1), state, action, params)
     assert float(reward) == pytest.approx(sum(float(v) for v in info["reward_terms"].values()), abs=1e-5)
     assert set(info["reward_terms"]) == set(rewards.TERMS)
     for flag in ("success", "collision", "timeout"):
@@ -107,11 +98,11 @@ def test_reward_terms_sum_to_reward_and_outcomes_are_flags(env7):
 
 def test_collision_terminates_with_penalty(env7):
     env, params = env7
-    _, state = env.reset(jax.random.PRNGKey(0), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
     # 0.25 m from the border wall (cells of column 0 end at x = 0.1): the 0.3 m robot overlaps it.
     state = state._replace(pose=jnp.array([0.35, 10.05, 0.0]))
     key = jax.random.PRNGKey(1)
-    _, new_state, reward, terminated, truncated, info = jit_step(env)(key, state, jnp.zeros(2), params)
+    _, new_state, reward, terminated, truncated, info = jitted.step(env)(key, state, jnp.zeros(2), params)
     assert bool(info["collision"]) and bool(terminated) and not bool(truncated)
     assert float(info["reward_terms"]["collision"]) == -50.0
     assert int(new_state.step) == 0  # auto-reset
@@ -119,11 +110,11 @@ def test_collision_terminates_with_penalty(env7):
 
 def test_reaching_the_goal_is_a_success(env7):
     env, params = env7
-    _, state = env.reset(jax.random.PRNGKey(0), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
     goal = params.pool.levels.goal[state.level_id]
     state = state._replace(pose=jnp.array([goal[0] - 0.1, goal[1], 0.0]), crowd=state.crowd._replace(
         active=jnp.zeros_like(state.crowd.active)))
-    _, _, reward, terminated, _, info = jit_step(env)(jax.random.PRNGKey(1), state, jnp.zeros(2), params)
+    _, _, reward, terminated, _, info = jitted.step(env)(jax.random.PRNGKey(1), state, jnp.zeros(2), params)
     assert bool(info["success"]) and bool(terminated)
     assert float(info["reward_terms"]["goal"]) == 45.0
 
@@ -133,7 +124,7 @@ def test_geodesic_approach_pays_for_progress_along_the_known_map():
     inflated known map (plus the hop from the robot to a cell centre), before and after every step."""
     env, params = holonav_jax.make(agent=2, stage=2, pool_size=2, **{"reward.approach_geodesic": True})
     levels = jax.device_get(params.pool.levels)
-    _, state = env.reset(jax.random.PRNGKey(4), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(4), params)
     lid = int(state.level_id)
     assert np.array_equal(levels.known[lid], levels.occupied[lid])  # stage 2: `distance` is the known map's
     res, w = env.config.map.resolution, params.reward
@@ -142,7 +133,7 @@ def test_geodesic_approach_pays_for_progress_along_the_known_map():
     field = oracles.dijkstra(traversable, goal_rc, res)
     from tests.test_planner import _field_distance_oracle
 
-    step = jax.jit(env.step_env)
+    step = jitted.step_env(env)
     rng = np.random.default_rng(0)
     before = _field_distance_oracle(field, np.asarray(state.pose[:2]), res)
     assert float(state.goal_distance) == pytest.approx(before, abs=1e-4)
@@ -163,17 +154,17 @@ def test_geodesic_approach_pays_for_progress_along_the_known_map():
 def test_truncation_auto_reset_and_final_observation(env7):
     env, params = env7
     params = params._replace(max_steps=jnp.int32(3))  # a number in params: no recompilation
-    _, state = env.reset(jax.random.PRNGKey(0), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
     state = state._replace(crowd=state.crowd._replace(active=jnp.zeros_like(state.crowd.active)))
     key = jax.random.PRNGKey(2)
     for t in range(3):
         key, k = jax.random.split(key)
         pre = state
-        obs, state, _, terminated, truncated, info = jit_step(env)(k, state, jnp.zeros(2), params)
+        obs, state, _, terminated, truncated, info = jitted.step(env)(k, state, jnp.zeros(2), params)
         assert bool(truncated) == (t == 2) and not bool(terminated)
     # The final observation is the one of the last step before the reset ...
     k_step, _ = jax.random.split(k)
-    direct_obs = jax.jit(env.step_env)(k_step, pre, jnp.zeros(2), params)[0]
+    direct_obs = jitted.step_env(env)(k_step, pre, jnp.zeros(2), params)[0]
     np.testing.assert_allclose(info["final_observation"], direct_obs, atol=1e-6)
     # ... and the returned observation / state start a new episode on a pool level.
     assert int(state.step) == 0 and float(state.path_length) == 0.0
@@ -202,12 +193,12 @@ def test_pool_seed_changes_levels():
 
 def test_jit_and_no_jit_agree(env7):
     env, params = env7
-    _, state = env.reset(jax.random.PRNGKey(4), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(4), params)
     action = jnp.array([0.8, -0.5])
-    jitted = jit_step(env)(jax.random.PRNGKey(5), state, action, params)
+    compiled = jitted.step(env)(jax.random.PRNGKey(5), state, action, params)
     with jax.disable_jit():
         eager = env.step(jax.random.PRNGKey(5), state, action, params)
-    assert tree_allclose(jitted, eager, atol=1e-4)
+    assert tree_allclose(compiled, eager, atol=1e-4)
 
 
 def test_vmap_and_python_loop_agree(env7):
@@ -217,7 +208,7 @@ def test_vmap_and_python_loop_agree(env7):
     actions = jnp.array([[0.2, 0.1], [1.0, -2.0], [0.0, 0.0], [0.5, 1.5]])
     batched = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))(keys, state, actions, params)
     for i in range(4):
-        single = jit_step(env)(keys[i], jax.tree_util.tree_map(lambda a: a[i], state), actions[i], params)
+        single = jitted.step(env)(keys[i], jax.tree_util.tree_map(lambda a: a[i], state), actions[i], params)
         assert tree_allclose(single, jax.tree_util.tree_map(lambda a: a[i], batched), atol=1e-5)
 
 
@@ -282,12 +273,25 @@ def test_refresh_replaces_round_robin_and_rebuild_switches_stage(env7):
     assert int(rebuilt.stage) == 3 and (np.asarray(rebuilt.pool.levels.stage) == 3).all()
     assert bool(rebuilt.pool.levels.valid.all())
 
+    # The trainer's single loop (`replace_levels`, 3 levels at a time, so both cases end in a cut batch)
+    # gives the very same levels from the same keys.
+    cfg, size = env.config, env.config.pool_size
+    replace = jax.jit(lambda pool, keys, count, stage: level_pool.replace_levels(
+        pool, keys, count, pool.cursor, cfg, params.stages, stage, batch=3))
+    keys = jnp.concatenate([jax.random.split(jax.random.PRNGKey(9), 2),
+                            jax.random.split(jax.random.PRNGKey(0), size - 2)])  # padding, unused
+    looped = replace(params.pool, keys, jnp.int32(2), params.stage)
+    assert int(looped.cursor) == 2 and tree_equal(looped.levels, fresh.pool.levels)
+    looped = replace(params.pool._replace(cursor=jnp.int32(0)), jax.random.split(jax.random.PRNGKey(1), size),
+                     jnp.int32(size), jnp.int32(3))
+    assert int(looped.cursor) == 0 and tree_equal(looped.levels, rebuilt.pool.levels)
+
 
 def test_evaluation_mode_counts_collision_events_and_goes_on(env7):
     """Driving into a wall: training ends the episode; evaluation refuses the move, counts one event
     for a contact held over several steps, and a second after backing off and hitting again."""
     env, params = env7
-    _, state = env.reset(jax.random.PRNGKey(2), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(2), params)
     levels = params.pool.levels
     lid = int(state.level_id)
     # Put the robot 0.36 m in front of the map's left border wall (x = 0.1 m), facing it, in a row with
@@ -297,7 +301,7 @@ def test_evaluation_mode_counts_collision_events_and_goes_on(env7):
     y = (row + 0.5) * 0.1
     state = state._replace(pose=jnp.array([0.1 + 0.3 + 0.06, y, np.pi]), crowd=state.crowd._replace(
         active=jnp.zeros_like(state.crowd.active)))
-    step = jax.jit(env.step_env)
+    step = jitted.step_env(env)
     forward = jnp.array([1.0, 0.0])
     _, _, _, terminated, _, info = step(jax.random.PRNGKey(0), state, forward, params)
     assert bool(info["collision"]) and bool(terminated)  # training mode: the episode ends

@@ -101,11 +101,18 @@ def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path):
 
 
 def test_same_seeds_give_identical_numbers(cli_out, tmp_path):
+    """One planner on one scenario again, alone: the same numbers as in the full run (each planner and
+    scenario is evaluated on its own, from the scenario's seeds)."""
     out, args = cli_out
-    again = [a if not a.startswith("out=") else f"out={tmp_path}" for a in args]
-    assert evaluate.main(again) == 0
-    assert _rows(tmp_path / "results.csv") == _rows(out / "results.csv")
-    assert _rows(tmp_path / "episodes.csv") == _rows(out / "episodes.csv")
+    again = [a for a in args if not a.startswith(("out=", "planners=", "scenarios="))]
+    assert evaluate.main([*again, "planners=dwa", "scenarios=obs5", f"out={tmp_path}"]) == 0
+
+    def subset(rows):
+        return [r for r in rows if r["planner"] == "DWA" and r["scenario"] == "obs5"]
+
+    for name in ("results.csv", "episodes.csv"):
+        want = subset(_rows(out / name))
+        assert want and _rows(tmp_path / name) == want, name
 
 
 @pytest.mark.parametrize("args, name", [

@@ -11,6 +11,7 @@ import pytest
 
 import holonav_jax
 from holonav_jax import observations
+from tests import jitted
 
 # Paper Table I, inclusive index ranges for 360 beams and 50 waypoints.
 TABLE = {
@@ -34,9 +35,9 @@ def test_layout_matches_table_one(agent):
 def test_agent_one_sees_subgoal_and_waypoints_of_the_level_plan(env1):
     env, params = env1
     assert env.observation_space(params).shape == (464,)
-    obs, state = env.reset(jax.random.PRNGKey(3), params)
-    _, state = env.reset(jax.random.PRNGKey(3), params)
-    obs, state, *_ = jax.jit(env.step)(jax.random.PRNGKey(4), state, jnp.array([0.6, 0.3]), params)
+    obs, state = jitted.reset(env)(jax.random.PRNGKey(3), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(3), params)
+    obs, state, *_ = jitted.step(env)(jax.random.PRNGKey(4), state, jnp.array([0.6, 0.3]), params)
     lid = int(state.level_id)
     path = np.asarray(params.pool.levels.plan[lid])
     n = int(params.pool.levels.plan_length[lid])
@@ -58,7 +59,7 @@ def test_agent_one_sees_subgoal_and_waypoints_of_the_level_plan(env1):
 def test_plan_length_feature_for_agents_three_and_five():
     for agent, index in ((3, 364), (5, 362)):
         env, params = holonav_jax.make(agent=agent, stage=1, pool_size=2)
-        obs, state = env.reset(jax.random.PRNGKey(0), params)
+        obs, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
         lid = int(state.level_id)
         path = np.asarray(params.pool.levels.plan[lid])
         n = int(params.pool.levels.plan_length[lid])
@@ -85,9 +86,9 @@ def test_bad_plan_settings_fail_at_make(overrides, setting):
 
 def test_plan_reward_terms_use_the_level_plan(env1):
     env, params = env1
-    _, state = env.reset(jax.random.PRNGKey(5), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(5), params)
     assert float(state.plan_distance) < 0.5 * 0.1 * math.sqrt(2) + 1e-6  # the plan starts at the start cell
-    _, nxt, _, _, _, info = jax.jit(env.step)(jax.random.PRNGKey(6), state, jnp.array([0.6, 0.0]), params)
+    _, nxt, _, _, _, info = jitted.step(env)(jax.random.PRNGKey(6), state, jnp.array([0.6, 0.0]), params)
     if not bool(info["collision"]):
         # 0.1 v, weighted by the cosine between the heading and the plan 5 points on from the closest one.
         pts, i = np.asarray(nxt.plan.points), int(nxt.plan_index)
@@ -100,7 +101,7 @@ def test_plan_reward_terms_use_the_level_plan(env1):
 
 def test_tracked_plan_index_follows_a_robot_driving_along_the_plan(env1):
     env, params = env1
-    _, state = env.reset(jax.random.PRNGKey(5), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(5), params)
     lid = state.level_id
     path = np.asarray(params.pool.levels.plan[lid])
     n = int(params.pool.levels.plan_length[lid])

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Any, NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -101,30 +104,48 @@ def test_loss_at_the_old_policy(network):
     assert float(total) == pytest.approx(0.22 * 2.0 - 0.005 * want_entropy, rel=1e-4)
 
 
-def _tiny_rollout_setup(episode_steps: int):
-    """A stage-1 env with short episodes, a tiny network and 6 environments: (env, env_params, net, ids,
-    rollout state, network params)."""
+ROLLOUT_EPISODE_STEPS, ROLLOUT_STEPS = 7, 23  # every environment ends >= 3 episodes in one rollout
+
+
+class TinyRollout(NamedTuple):
+    env: Any
+    env_params: Any
+    net: Any
+    ids: jax.Array
+    state: ppo.RolloutState
+    params: Any
+    run: Any  # jitted (state, hyper, sample quota) -> ppo.rollout's outputs, key PRNGKey(2)
+
+
+@pytest.fixture(scope="module")
+def tiny_rollout() -> TinyRollout:
+    """A stage-1 env with 7-step episodes, a tiny network and 6 environments, and one compiled rollout of
+    23 steps (the PPO numbers and the sample quota are arguments, so every test shares it)."""
     import holonav_jax
 
-    env, env_params = holonav_jax.make(agent=2, stage=1, pool_size=4, num_beams=36, episode_steps=episode_steps)
+    env, env_params = holonav_jax.make(agent=2, stage=1, pool_size=4, num_beams=36,
+                                       episode_steps=ROLLOUT_EPISODE_STEPS)
     net_cfg = NetworkConfig(scan_groups=(4, 3), scan_channels=(4, 8), scan_features=8, joint_features=8,
                             lstm_size=6, head_size=8)
     net = networks.make_network(net_cfg, env.config)
     ids = jnp.arange(6)
-    state = ppo.initial_rollout_state(env, env_params, net_cfg, jax.random.PRNGKey(0), ids)
-    params = net.init(jax.random.PRNGKey(1), state.carry, state.obs, state.start)
-    return env, env_params, net, ids, state, params
+    # Jitted: run eagerly, every operation of the reset would be compiled on its own.
+    state = jax.jit(lambda ep, key: ppo.initial_rollout_state(env, ep, net_cfg, key, ids))(env_params,
+                                                                                         jax.random.PRNGKey(0))
+    params = jax.jit(net.init)(jax.random.PRNGKey(1), state.carry, state.obs, state.start)
+    cfg = PPOConfig(rollout_steps=ROLLOUT_STEPS)
+    run = jax.jit(lambda p, ep, st, hp, quota: ppo.rollout(env, net, p, ep, st, jax.random.PRNGKey(2), ids, cfg,
+                                                           hp, quota))
+    return TinyRollout(env, env_params, net, ids, state, params,
+                       lambda st, hp, quota=1: run(params, env_params, st, hp, jnp.int32(quota)))
 
 
-def test_reward_scale_scales_the_learners_rewards_but_not_the_logged_returns():
-    import dataclasses
+def _hyper(**changes) -> ppo.PPOHyper:
+    return ppo.PPOHyper.from_config(dataclasses.replace(PPOConfig(rollout_steps=ROLLOUT_STEPS), **changes))
 
-    env, env_params, net, ids, state, params = _tiny_rollout_setup(episode_steps=8)
-    out = {}
-    for scale in (1.0, 0.25):
-        cfg = dataclasses.replace(PPOConfig(rollout_steps=12), reward_scale=scale)
-        out[scale] = jax.jit(lambda st, c=cfg: ppo.rollout(env, net, params, env_params, st, jax.random.PRNGKey(2),
-                                                           ids, c, ppo.PPOHyper.from_config(c)))(state)
+
+def test_reward_scale_scales_the_learners_rewards_but_not_the_logged_returns(tiny_rollout):
+    out = {scale: tiny_rollout.run(tiny_rollout.state, _hyper(reward_scale=scale)) for scale in (1.0, 0.25)}
     (_, raw, _, raw_stats), (_, scaled, _, scaled_stats) = out[1.0], out[0.25]
     np.testing.assert_array_equal(raw.action, scaled.action)  # the same trajectories
     assert bool(raw.done.any()) and bool((~raw.done).any())
@@ -134,34 +155,31 @@ def test_reward_scale_scales_the_learners_rewards_but_not_the_logged_returns():
     assert float(scaled_stats["return_sum"]) == pytest.approx(float(raw_stats["return_sum"]), rel=1e-6)
 
 
-def test_truncated_steps_are_bootstrapped_from_the_final_observation_and_terminated_ones_are_not():
+def test_truncated_steps_are_bootstrapped_from_the_final_observation_and_terminated_ones_are_not(tiny_rollout):
     """Oracle: the rollout replayed step by step in Python with the same keys. A time-limit ending adds
     gamma * V(final observation), V taken with the LSTM carry after that step (not before it, and not
     reset); an ending by collision or goal adds nothing."""
-    import dataclasses
-
-    env, env_params, net, ids, state, params = _tiny_rollout_setup(episode_steps=7)
-    cfg = dataclasses.replace(PPOConfig(rollout_steps=16), reward_scale=0.5)
-    hp = ppo.PPOHyper.from_config(cfg)
-    _, traj, _, _ = jax.jit(lambda st: ppo.rollout(env, net, params, env_params, st, jax.random.PRNGKey(2), ids,
-                                                   cfg, hp))(state)
+    env, env_params, net, ids, state, params, _ = tiny_rollout
+    hp = _hyper(reward_scale=0.5)
+    gamma = float(hp.gamma)
+    _, traj, _, _ = tiny_rollout.run(state, hp)
     space = env.action_space(env_params)
     low, high = jnp.asarray(space.low), jnp.asarray(space.high)
     step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     apply = jax.jit(net.apply)
     rs, want, kinds = state, [], []
-    for step_key in jax.random.split(jax.random.PRNGKey(2), cfg.rollout_steps):
+    for step_key in jax.random.split(jax.random.PRNGKey(2), ROLLOUT_STEPS):
         keys = jax.vmap(jax.random.split)(ppo.env_keys(step_key, ids))
         carry, mean, log_std, _ = apply(params, rs.carry, rs.obs, rs.start)
         action = mean + jnp.exp(log_std) * jax.vmap(lambda k: jax.random.normal(k, mean.shape[1:]))(keys[:, 0])
         obs, env_state, reward, terminated, truncated, info = step(keys[:, 1], rs.env_state,
                                                                    networks.to_command(action, low, high), env_params)
         _, _, _, final_value = apply(params, carry, info["final_observation"], jnp.zeros(len(ids), bool))
-        want.append(0.5 * np.asarray(reward) + np.where(np.asarray(truncated), cfg.gamma * np.asarray(final_value), 0))
+        want.append(0.5 * np.asarray(reward) + np.where(np.asarray(truncated), gamma * np.asarray(final_value), 0))
         kinds.append(np.where(np.asarray(truncated), 2, np.where(np.asarray(terminated), 1, 0)))
         rs = rs._replace(env_state=env_state, obs=obs, start=terminated | truncated, carry=carry)
     kinds = np.stack(kinds)
-    assert (kinds == 2).sum() >= 6  # every environment reached the 7-step limit at least once
+    assert (kinds == 2).sum() >= 6  # the environments reached the 7-step limit several times
     np.testing.assert_allclose(np.asarray(traj.reward), np.stack(want), rtol=1e-5, atol=1e-6)
 
 
@@ -207,21 +225,19 @@ def test_curriculum_sample_is_a_whole_number_of_episodes_per_environment():
     assert bool(decided) and int(stage) == 2
 
 
-def test_rollout_samples_episodes_started_after_the_decision_up_to_the_quota():
+def test_rollout_samples_episodes_started_after_the_decision_up_to_the_quota(tiny_rollout):
     """Oracle from the rollout's own `done` flags: an environment whose running episode began before the
     decision (not armed) skips that episode's end, then gives its next `quota` episodes, no more."""
-    env, env_params, net, ids, state, params = _tiny_rollout_setup(episode_steps=5)
     armed0 = np.array([False, False, False, True, True, True])
-    state = state._replace(sample_armed=jnp.asarray(armed0))
-    cfg, quota = PPOConfig(rollout_steps=23), 2
-    new, traj, _, stats = jax.jit(lambda st: ppo.rollout(env, net, params, env_params, st, jax.random.PRNGKey(2), ids,
-                                                         cfg, ppo.PPOHyper.from_config(cfg), quota))(state)
+    state = tiny_rollout.state._replace(sample_armed=jnp.asarray(armed0))
+    quota = 2
+    new, traj, _, stats = tiny_rollout.run(state, _hyper(), quota)
     done = np.asarray(traj.done)
     want = []
     for e in range(6):
         ends = int(done[:, e].sum())
         want.append(min(quota, ends - (0 if armed0[e] else 1)) if ends else 0)
-    assert done.sum(0).min() >= 3  # every environment ended several episodes (5-step limit, 23 steps)
+    assert done.sum(0).min() >= 3  # every environment ended several episodes (7-step limit, 23 steps)
     np.testing.assert_array_equal(np.asarray(new.sampled), np.maximum(want, 0))
     assert int(stats["sample_episodes"]) == sum(max(w, 0) for w in want)
     assert 0 <= int(stats["sample_successes"]) <= int(stats["sample_episodes"])

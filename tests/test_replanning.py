@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from holonav_jax import observations, planner
-from tests import oracles
+from tests import jitted, oracles
 from tests.conftest import random_grid
 
 RES = 0.1
@@ -83,8 +83,8 @@ def _detour_pose(params, lid, min_plan_distance):
 def test_forced_detour_replans_from_the_robot(env1):
     env, params = env1
     cfg = env.config
-    step = jax.jit(env.step_env)
-    _, state = env.reset(jax.random.PRNGKey(11), params)
+    step = jitted.step_env(env)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(11), params)
     lid = int(state.level_id)
     pose, cell = _detour_pose(params, lid, 1.5)
     state = state._replace(pose=jnp.asarray(pose))  # the robot was pushed off its plan
@@ -124,8 +124,8 @@ def test_forced_detour_replans_from_the_robot(env1):
 
 def test_no_replan_within_the_distance(env1):
     env, params = env1
-    _, state = env.reset(jax.random.PRNGKey(12), params)
-    _, state, *_, info = jax.jit(env.step_env)(jax.random.PRNGKey(0), state, jnp.array([0.3, 0.0]), params)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(12), params)
+    _, state, *_, info = jitted.step_env(env)(jax.random.PRNGKey(0), state, jnp.array([0.3, 0.0]), params)
     assert not bool(info["replanned"]) and not bool(state.plan.tracing)
     np.testing.assert_array_equal(state.plan.points, params.pool.levels.plan[state.level_id])
 

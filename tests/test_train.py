@@ -156,13 +156,14 @@ def cli_runs(tmp_path_factory, compile_cache):
 
 @pytest.fixture(scope="module")
 def cli_variants(tmp_path_factory, compile_cache):
-    """The straight run of `cli_runs`, again (a fixture of its own, so that pytest-xdist can run the two
-    groups side by side), on 2 devices, and with 2 seeds in one program."""
+    """The straight run on 2 devices, with 2 seeds in one program, and the straight run of `cli_runs`
+    again (a fixture of its own, so that pytest-xdist can run the two groups side by side; last, so that
+    it finds the program `cli_runs` compiled in the shared cache)."""
     root = tmp_path_factory.mktemp("variants")
-    straight = _straight_run(root, compile_cache)
     base = [*TINY, f"runs_dir={root}", "total_steps=1024"]
     two = run_cli([*base, "name=two_devices"], compile_cache, devices=2)
     seeds = run_cli([*base, "name=two_seeds", "num_seeds=2"], compile_cache)
+    straight = _straight_run(root, compile_cache)
     return root, {"straight": straight, "two_devices": two, "two_seeds": seeds}
 
 

@@ -52,12 +52,24 @@ def local_view(env: NavEnv, params: EnvParams, state: EnvState, scan: jax.Array,
     return LocalView(hits=hits, plan=p.points[idx], local_goal=sub, goal=goal)
 
 
+def squared_distances(points: jax.Array, targets: jax.Array) -> jax.Array:
+    """f32[P, M]: squared metres from each of `points` (P, 2) to each of `targets` (M, 2).
+
+    x and y are taken apart on purpose: the same sum over a trailing axis of 2 of a [P, M, 2] difference
+    gives the very same numbers but compiles on CPU to a loop ~25x slower (79 ms against 3 ms for DWA's
+    6400 arc points against 360 scan hits, two environments), which made the classic planners' run time.
+    """
+    dx = points[:, 0, None] - targets[None, :, 0]
+    dy = points[:, 1, None] - targets[None, :, 1]
+    return dx * dx + dy * dy
+
+
 def obstacle_distance(ctx: Context, env: NavEnv, level_id: jax.Array, view: LocalView, points: jax.Array) -> jax.Array:
     """f32[...]: metres from each point (..., 2) to the nearest scan hit or known obstacle."""
     cfg = env.config
     res, size = cfg.map.resolution, cfg.map.size
     flat = points.reshape(-1, 2)
-    d_scan = jnp.sqrt(jnp.min(jnp.sum((flat[:, None, :] - view.hits[None]) ** 2, axis=-1), axis=1))
+    d_scan = jnp.sqrt(jnp.min(squared_distances(flat, view.hits), axis=1))
     r = jnp.floor(flat[:, 1] / res).astype(jnp.int32)
     c = jnp.floor(flat[:, 0] / res).astype(jnp.int32)
     inside = (r >= 0) & (r < size) & (c >= 0) & (c < size)
@@ -68,8 +80,9 @@ def obstacle_distance(ctx: Context, env: NavEnv, level_id: jax.Array, view: Loca
 
 
 def path_distance(view: LocalView, points: jax.Array) -> jax.Array:
-    """f32[...]: metres from each point to the nearest plan point of the window."""
-    return jnp.sqrt(jnp.min(jnp.sum((points[..., None, :] - view.plan) ** 2, axis=-1), axis=-1))
+    """f32[...]: metres from each point (..., 2) to the nearest plan point of the window."""
+    flat = points.reshape(-1, 2)
+    return jnp.sqrt(jnp.min(squared_distances(flat, view.plan), axis=1)).reshape(points.shape[:-1])
 
 
 def arcs(pose: jax.Array, v: jax.Array, w: jax.Array, times: jax.Array) -> jax.Array:

@@ -216,7 +216,7 @@ def make(env: NavEnv, cfg: TEBConfig = TEBConfig()):
         known = ctx.known_distance[state.level_id]
 
         def clearance_of(xy):  # metres to the nearest scan hit or known obstacle, with a gradient
-            d2 = jnp.sum((xy[:, None, :] - view.hits[None]) ** 2, axis=-1)
+            d2 = common.squared_distances(xy, view.hits)
             nearest = view.hits[jnp.argmin(jax.lax.stop_gradient(d2), axis=1)]
             d_scan = jnp.sqrt(jnp.sum((xy - nearest) ** 2, axis=-1) + 1e-9)
             return jnp.minimum(d_scan, bilinear(known, xy, res))

@@ -13,30 +13,38 @@ from holonav_jax.train_config import TrainConfig
 
 STEPS = 200
 EMPTY = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
-                           goal_distance_min=5.0, goal_distance_max=7.0, num_maps=2, seed=1)
+                           goal_distance_min=5.0, goal_distance_max=7.0, num_maps=4, seed=1)
 # 12 m map, 3 known obstacles (in the map and the plan) and 3 unknown ones (only in the scan).
 STATIC = scenarios.Scenario("static", "simple static map", dynamic=0, known_static=3, unknown_static=3, size=120,
                             goal_distance_min=7.0, goal_distance_max=9.0, num_maps=4, seed=4)
 
 
 def _run(policy, scenario, episodes):
+    """(per-episode metrics, straight-line start-goal distance in m) of `episodes` episodes."""
     env = evaluate.env_for(policy.agent, STEPS)
     params = scenarios.build_params(env, scenario)
     start, rec = evaluate.run_episodes(env, params, policy, scenario, episodes, STEPS)
-    return evaluate.episode_table(start, rec, np.full(episodes, 5.0), env.config.robot.dt, 0)
+    goal = np.asarray(params.pool.levels.goal)[np.asarray(scenarios.episode_levels(scenario, episodes))]
+    table = evaluate.episode_table(start, rec, np.full(episodes, 5.0), env.config.robot.dt, 0)
+    return table, np.linalg.norm(goal - start[:, :2], axis=1)
+
+
+# Measured path / straight-line distance on these maps: at most 1.12 (TEB), 1.08 (MPPI), 1.05 (DWA).
+MAX_DETOUR = 1.25
 
 
 @pytest.mark.parametrize("name", ["dwa", "mppi", "teb"])
 def test_classic_planner_reaches_the_goal_on_empty_and_static_maps(name):
+    """Within the episode's 20 s (STEPS), without touching anything, on a nearly straight path."""
     policy = evaluate.load_policy(name, lambda agent: evaluate.env_for(agent, STEPS))
-    empty = _run(policy, EMPTY, 2)
-    np.testing.assert_array_equal(empty["success"], [1.0, 1.0])
-    np.testing.assert_array_equal(empty["collisions"], [0.0, 0.0])
-    assert np.all(empty["time_to_goal"] < 15.0)  # 5-7 m at <= 1 m/s, with turning
-    static = _run(policy, STATIC, 4)  # the same compiled rollout: only the level pool differs
+    empty, distance = _run(policy, EMPTY, 4)
+    np.testing.assert_array_equal(empty["success"], np.ones(4))
+    np.testing.assert_array_equal(empty["collisions"], np.zeros(4))
+    assert np.all(empty["path_length"] < MAX_DETOUR * distance)
+    static, distance = _run(policy, STATIC, 4)  # the same compiled rollout (4 episodes): only the pool differs
     np.testing.assert_array_equal(static["success"], np.ones(4))
     np.testing.assert_array_equal(static["collisions"], np.zeros(4))
-    assert np.all(static["time_to_goal"] < 20.0)  # 7-9 m around obstacles (limit 20 s)
+    assert np.all(static["path_length"] < MAX_DETOUR * distance)  # round 3 known and 3 unknown obstacles
     assert np.all(static["min_clearance"] > 0.3)  # never touched anything (robot radius 0.3 m)
 
 

@@ -156,15 +156,14 @@ def cli_runs(tmp_path_factory, compile_cache):
 
 @pytest.fixture(scope="module")
 def cli_variants(tmp_path_factory, compile_cache):
-    """The straight run on 2 devices, with 2 seeds in one program, and the straight run of `cli_runs`
+    """The straight run with 2 seeds in one program on 2 devices, and the straight run of `cli_runs`
     again (a fixture of its own, so that pytest-xdist can run the two groups side by side; last, so that
     it finds the program `cli_runs` compiled in the shared cache)."""
     root = tmp_path_factory.mktemp("variants")
     base = [*TINY, f"runs_dir={root}", "total_steps=1024"]
-    two = run_cli([*base, "name=two_devices"], compile_cache, devices=2)
-    seeds = run_cli([*base, "name=two_seeds", "num_seeds=2"], compile_cache)
+    two = run_cli([*base, "name=two_devices_two_seeds", "num_seeds=2"], compile_cache, devices=2)
     straight = _straight_run(root, compile_cache)
-    return root, {"straight": straight, "two_devices": two, "two_seeds": seeds}
+    return root, {"straight": straight, "two_devices_two_seeds": two}
 
 
 def test_cli_writes_config_metrics_checkpoints(cli_runs):
@@ -198,16 +197,18 @@ def _close(a: dict, b: dict, keys, rtol: float) -> bool:
     return True
 
 
-def test_two_devices_give_the_same_result_as_one(cli_variants):
-    """The same per-environment random streams and (strided) minibatches however the environments are
-    split; only the order of floating-point sums differs. `grad_norm` checks that the gradients are
-    averaged over the devices, not summed (Adam alone would hide a constant factor)."""
+def test_two_devices_and_two_seeds_give_the_one_device_result(cli_variants):
+    """Seed 0 of a 2-seed run on 2 devices reproduces the 1-seed run on 1 device: the same per-environment
+    random streams and (strided) minibatches however the environments are split, and the seed vmap
+    changes only the rounding of batched ops. `grad_norm` checks that the gradients are averaged over
+    the devices, not summed (Adam alone would hide a constant factor)."""
     root, procs = cli_variants
-    for name in ("straight", "two_devices"):
+    for name in ("straight", "two_devices_two_seeds"):
         assert procs[name].returncode == 0, procs[name].stderr[-3000:]
-    one, two = read_metrics(root / "straight"), read_metrics(root / "two_devices")
+    one = read_metrics(root / "straight")
+    two = [r for r in read_metrics(root / "two_devices_two_seeds") if int(r["seed"]) == 0]
     for a, b in zip(one, two, strict=True):
-        for key in ("episodes", "stage"):
+        for key in ("update", "episodes", "stage"):
             assert a[key] == b[key]
         assert _close(a, b, ("success_rate", "collision_rate", "mean_return", "loss", "entropy", "reward_approach",
                                 "grad_norm"),
@@ -215,21 +216,17 @@ def test_two_devices_give_the_same_result_as_one(cli_variants):
 
 
 def test_seeds_in_one_program_train_independently(cli_variants):
-    """`num_seeds=2` (seeds 0 and 1): seed 0 reproduces the one-seed run with the same seed (the seed
-    vmap changes only the rounding of batched ops), and seed 1 is a different run."""
+    """`num_seeds=2` (seeds 0 and 1): seed 1 is a run of its own, with its own metrics, stage history and
+    checkpointed state (seed 0 is the one-seed run: the test above)."""
     root, procs = cli_variants
-    assert procs["two_seeds"].returncode == 0, procs["two_seeds"].stderr[-3000:]
-    rows = read_metrics(root / "two_seeds")
+    assert procs["two_devices_two_seeds"].returncode == 0, procs["two_devices_two_seeds"].stderr[-3000:]
+    rows = read_metrics(root / "two_devices_two_seeds")
     by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in (0, 1)}
-    straight = read_metrics(root / "straight")
     assert [int(r["update"]) for r in by_seed[1]] == [1, 2, 3, 4]
-    keys = ("episodes", "success_rate", "collision_rate", "mean_return", "loss", "entropy", "reward_approach")
-    for a, b in zip(straight, by_seed[0], strict=True):
-        assert a["episodes"] == b["episodes"] and _close(a, b, keys, 1e-4), (a, b)
     assert not all(_close(a, b, ("loss", "mean_return"), 1e-4) for a, b in zip(by_seed[0], by_seed[1]))
-    history = (root / "two_seeds" / "stage_history.csv").read_text().splitlines()
+    history = (root / "two_devices_two_seeds" / "stage_history.csv").read_text().splitlines()
     assert history[0].startswith("seed,")
-    assert (root / "two_seeds" / "checkpoints" / "4").is_dir()
+    assert (root / "two_devices_two_seeds" / "checkpoints" / "4").is_dir()
 
 
 def test_existing_run_folder_is_not_overwritten(cli_runs, capsys):
@@ -262,42 +259,58 @@ def test_non_finite_training_stops_without_saving(tmp_path, compile_cache):
     assert not list((tmp_path / "nan" / "checkpoints").glob("[0-9]*"))
 
 
-@pytest.mark.parametrize("when", ["after a chunk", "while building"])
-def test_sigterm_saves_a_checkpoint_that_resumes(when, tmp_path, compile_cache):
-    """`kill` (SIGTERM) stops a run like Ctrl-C: exit 130 after saving the updates done so far, even when
-    the run was started as a background job (SIGINT ignored) and a checkpoint is written after every
-    chunk (a signal raising inside orbax's save broke it); the run then resumes from that checkpoint.
-    A signal while the pools are built (before the first chunk) saves update 0."""
+def _start_and_stop(args, cache, wait_for: str, delay_s: float = 0.0):
+    """Start the trainer as a background job (SIGINT ignored, as a shell's `&` does), send it SIGTERM
+    once a line of its output contains `wait_for` (and `delay_s` later): (exit status, stdout, stderr)."""
     import signal
     import time
 
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1",
-               JAX_COMPILATION_CACHE_DIR=compile_cache, JAX_PLATFORMS="cpu")
-    proc = subprocess.Popen([sys.executable, "-m", "holonav_jax.train", *TINY, f"runs_dir={tmp_path}", "name=killed",
-                             "total_steps=100000000", "checkpoint_every=1"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
+               JAX_COMPILATION_CACHE_DIR=cache, JAX_PLATFORMS="cpu")
+    proc = subprocess.Popen([sys.executable, "-m", "holonav_jax.train", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    seen = []
     try:
-        for line in proc.stdout:  # wait until a chunk has finished, or the run has started building
-            if ("steps/s" if when == "after a chunk" else "building level pools") in line:
+        for line in proc.stdout:
+            seen.append(line)
+            if wait_for in line:
                 break
-        if when == "after a chunk":
-            time.sleep(1.0)
+        time.sleep(delay_s)
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=300)
+        out, err = proc.communicate(timeout=300)
     finally:
         proc.kill()
-    assert proc.returncode == 130, err[-2000:]
+    return proc.returncode, "".join(seen) + out, err
+
+
+def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path, compile_cache):
+    """`kill` (SIGTERM) stops a run like Ctrl-C: exit 130 after saving the updates done so far, even when
+    the run was started as a background job (SIGINT ignored). Stopped while it builds its pools (before
+    the first chunk), a run saves update 0; resumed from there and stopped again after a chunk, with a
+    checkpoint written after every chunk (a signal raising inside orbax's save broke it), it saves the
+    updates done; and it resumes from that checkpoint to the end."""
+    run = tmp_path / "killed"
+    status, _, err = _start_and_stop([*TINY, f"runs_dir={tmp_path}", "name=killed", "total_steps=100000000",
+                                      "checkpoint_every=1"], compile_cache, "building level pools")
+    assert status == 130, err[-2000:]
     assert "interrupted (SIGTERM)" in err
-    saved = sorted(int(p.name) for p in (tmp_path / "killed" / "checkpoints").glob("[0-9]*"))
-    if when == "after a chunk":
-        assert saved and saved[-1] >= 2
-        assert [int(r["update"]) for r in read_metrics(tmp_path / "killed")][-1] >= saved[-1]
-    else:
-        assert saved == [0] and read_metrics(tmp_path / "killed") == []
-    resumed = run_cli([f"resume={tmp_path / 'killed'}", f"total_steps={(saved[-1] + 2) * 256}"], compile_cache)
+
+    def saved():
+        return sorted(int(p.name) for p in (run / "checkpoints").glob("[0-9]*"))
+
+    assert saved() == [0] and read_metrics(run) == []
+
+    status, out, err = _start_and_stop([f"resume={run}"], compile_cache, "steps/s", delay_s=1.0)
+    assert status == 130, err[-2000:]
+    assert f"resumed {run} at update 0" in out and "interrupted (SIGTERM)" in err
+    last = saved()[-1]
+    assert last >= 2 and [int(r["update"]) for r in read_metrics(run)][-1] >= last
+
+    resumed = run_cli([f"resume={run}", f"total_steps={(last + 2) * 256}"], compile_cache)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert f"resumed {tmp_path / 'killed'} at update {saved[-1]}" in resumed.stdout
+    assert f"resumed {run} at update {last}" in resumed.stdout
+    assert [int(r["update"]) for r in read_metrics(run)] == list(range(1, last + 3))
 
 
 def test_plots_draw_the_training_figures(cli_runs, tmp_path):

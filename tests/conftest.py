@@ -41,9 +41,10 @@ def pytest_collection_modifyitems(config, items):
     if not config.pluginmanager.hasplugin("xdist"):  # e.g. `-p no:xdist` on the GPU check
         return
     for item in items:
-        for name in SHARED_FIXTURES:
+        for name in SHARED_FIXTURES:  # one group per test: the first fixture it uses, directly or not
             if name in item.fixturenames:
                 item.add_marker(pytest.mark.xdist_group(name))
+                break
 
 
 def pytest_unconfigure(config):

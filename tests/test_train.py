@@ -140,30 +140,23 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------------------ CLI end to end
-def _straight_run(root: Path, cache: str) -> subprocess.CompletedProcess:
-    return run_cli([*TINY, f"runs_dir={root}", "name=straight", "total_steps=1024"], cache)
-
-
 @pytest.fixture(scope="module")
 def cli_runs(tmp_path_factory, compile_cache):
     """A straight 2-chunk run, and a 1-chunk run resumed to 2 chunks."""
     root = tmp_path_factory.mktemp("runs")
-    straight = _straight_run(root, compile_cache)
+    straight = run_cli([*TINY, f"runs_dir={root}", "name=straight", "total_steps=1024"], compile_cache)
     half = run_cli([*TINY, f"runs_dir={root}", "name=half", "total_steps=512"], compile_cache)
     resumed = run_cli([f"resume={root / 'half'}", "total_steps=1024"], compile_cache)
     return root, {"straight": straight, "half": half, "resumed": resumed}
 
 
 @pytest.fixture(scope="module")
-def cli_variants(tmp_path_factory, compile_cache):
-    """The straight run with 2 seeds in one program on 2 devices, and the straight run of `cli_runs`
-    again (a fixture of its own, so that pytest-xdist can run the two groups side by side; last, so that
-    it finds the program `cli_runs` compiled in the shared cache)."""
-    root = tmp_path_factory.mktemp("variants")
-    base = [*TINY, f"runs_dir={root}", "total_steps=1024"]
-    two = run_cli([*base, "name=two_devices_two_seeds", "num_seeds=2"], compile_cache, devices=2)
-    straight = _straight_run(root, compile_cache)
-    return root, {"straight": straight, "two_devices_two_seeds": two}
+def cli_variants(cli_runs, compile_cache):
+    """Beside the runs of `cli_runs`: the straight run with 2 seeds in one program on 2 devices."""
+    root, procs = cli_runs
+    two = run_cli([*TINY, f"runs_dir={root}", "total_steps=1024", "name=two_devices_two_seeds", "num_seeds=2"],
+                  compile_cache, devices=2)
+    return root, {**procs, "two_devices_two_seeds": two}
 
 
 def test_cli_writes_config_metrics_checkpoints(cli_runs):

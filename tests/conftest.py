@@ -31,19 +31,23 @@ def pytest_configure(config):
                       float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
-# Tests that share one of these costly module-scoped fixtures run on the same pytest-xdist worker
-# (`--dist loadgroup`), so each fixture is built once; the other tests are spread over the workers.
-SHARED_FIXTURES = ("cli_runs", "cli_variants", "tiny_program", "cli_out", "network", "pools",
-                   "tiny_rollout")
+# Tests that share one of these costly module-scoped fixtures run in the same group, on one pytest-xdist
+# worker (`--dist loadgroup`), so each fixture is built once; the other tests are spread over the workers.
+# The trainer's fixtures and CLI runs form one group: they compile the same training chunk, and run one
+# after another the first compile fills the XLA cache for the rest (side by side, both would compile).
+SHARED_FIXTURES = {"cli_runs": "trainer", "cli_variants": "trainer", "tiny_program": "trainer",
+                   "cli_out": "evaluation", "network": "network", "pools": "pools", "tiny_rollout": "tiny_rollout"}
 
 
 def pytest_collection_modifyitems(config, items):
     if not config.pluginmanager.hasplugin("xdist"):  # e.g. `-p no:xdist` on the GPU check
         return
     for item in items:
-        for name in SHARED_FIXTURES:  # one group per test: the first fixture it uses, directly or not
+        if item.get_closest_marker("xdist_group"):  # a test's own group
+            continue
+        for name, group in SHARED_FIXTURES.items():  # one group per test: its first shared fixture's
             if name in item.fixturenames:
-                item.add_marker(pytest.mark.xdist_group(name))
+                item.add_marker(pytest.mark.xdist_group(group))
                 break
 
 

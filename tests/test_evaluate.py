@@ -31,19 +31,23 @@ def _run(policy, scenario, episodes):
 
 # Measured path / straight-line distance on these maps: at most 1.12 (TEB), 1.08 (MPPI), 1.05 (DWA).
 MAX_DETOUR = 1.25
+# Episodes per planner and scenario, here and in the CLI run: the same shapes, so the CLI reuses the
+# rollouts these tests compiled (from the XLA cache; both are in the "evaluation" group, conftest).
+EPISODES = 4
 
 
+@pytest.mark.xdist_group("evaluation")
 @pytest.mark.parametrize("name", ["dwa", "mppi", "teb"])
 def test_classic_planner_reaches_the_goal_on_empty_and_static_maps(name):
     """Within the episode's 20 s (STEPS), without touching anything, on a nearly straight path."""
     policy = evaluate.load_policy(name, lambda agent: evaluate.env_for(agent, STEPS))
-    empty, distance = _run(policy, EMPTY, 4)
-    np.testing.assert_array_equal(empty["success"], np.ones(4))
-    np.testing.assert_array_equal(empty["collisions"], np.zeros(4))
+    empty, distance = _run(policy, EMPTY, EPISODES)
+    np.testing.assert_array_equal(empty["success"], np.ones(EPISODES))
+    np.testing.assert_array_equal(empty["collisions"], np.zeros(EPISODES))
     assert np.all(empty["path_length"] < MAX_DETOUR * distance)
-    static, distance = _run(policy, STATIC, 4)  # the same compiled rollout (4 episodes): only the pool differs
-    np.testing.assert_array_equal(static["success"], np.ones(4))
-    np.testing.assert_array_equal(static["collisions"], np.zeros(4))
+    static, distance = _run(policy, STATIC, EPISODES)  # the same compiled rollout: only the pool differs
+    np.testing.assert_array_equal(static["success"], np.ones(EPISODES))
+    np.testing.assert_array_equal(static["collisions"], np.zeros(EPISODES))
     assert np.all(static["path_length"] < MAX_DETOUR * distance)  # round 3 known and 3 unknown obstacles
     assert np.all(static["min_clearance"] > 0.3)  # never touched anything (robot radius 0.3 m)
 
@@ -51,7 +55,7 @@ def test_classic_planner_reaches_the_goal_on_empty_and_static_maps(name):
 @pytest.fixture(scope="module")
 def cli_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("eval")
-    args = ["planners=dwa,mppi", "scenarios=obs5,running", "episodes=2", f"max_steps={STEPS}", f"out={out}",
+    args = ["planners=dwa,mppi", "scenarios=obs5,running", f"episodes={EPISODES}", f"max_steps={STEPS}", f"out={out}",
             "progress=log"]
     assert evaluate.main(args) == 0
     return out, args
@@ -80,7 +84,7 @@ def test_cli_writes_results_table_and_figures(cli_out):
 def test_episode_table_reproduces_the_summary_and_intervals_stay_in_range(cli_out):
     out, _ = cli_out
     episodes = _rows(out / "episodes.csv")
-    assert len(episodes) == 2 * 2 * 2  # planners x scenarios x episodes
+    assert len(episodes) == 2 * 2 * EPISODES  # planners x scenarios x episodes
     for r in _rows(out / "results.csv"):
         values = np.array([float(e[r["metric"]]) for e in episodes
                            if e["planner"] == r["planner"] and e["scenario"] == r["scenario"]])

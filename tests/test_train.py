@@ -142,12 +142,10 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
 # ------------------------------------------------------------------------------------------ CLI end to end
 @pytest.fixture(scope="module")
 def cli_runs(tmp_path_factory, compile_cache):
-    """A straight 2-chunk run, and a 1-chunk run resumed to 2 chunks."""
+    """A straight 2-chunk run (the one the stopped-and-resumed and the 2-device runs are compared with)."""
     root = tmp_path_factory.mktemp("runs")
     straight = run_cli([*TINY, f"runs_dir={root}", "name=straight", "total_steps=1024"], compile_cache)
-    half = run_cli([*TINY, f"runs_dir={root}", "name=half", "total_steps=512"], compile_cache)
-    resumed = run_cli([f"resume={root / 'half'}", "total_steps=1024"], compile_cache)
-    return root, {"straight": straight, "half": half, "resumed": resumed}
+    return root, {"straight": straight}
 
 
 @pytest.fixture(scope="module")
@@ -161,8 +159,7 @@ def cli_variants(cli_runs, compile_cache):
 
 def test_cli_writes_config_metrics_checkpoints(cli_runs):
     root, procs = cli_runs
-    for name in ("straight", "half"):
-        assert procs[name].returncode == 0, procs[name].stderr[-3000:]
+    assert procs["straight"].returncode == 0, procs["straight"].stderr[-3000:]
     run = root / "straight"
     assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).num_envs == 16
     rows = read_metrics(run)
@@ -173,13 +170,6 @@ def test_cli_writes_config_metrics_checkpoints(cli_runs):
         assert 0.0 <= float(r["success_rate"] or 0) <= 1.0 and np.isfinite(float(r["loss"]))
     assert (run / "checkpoints" / "4").is_dir()
     assert (run / "stage_history.csv").is_file()
-
-
-def test_resumed_run_matches_the_uninterrupted_one_bit_for_bit(cli_runs):
-    root, procs = cli_runs
-    assert procs["resumed"].returncode == 0, procs["resumed"].stderr[-3000:]
-    assert "resumed" in procs["resumed"].stdout
-    assert _without_timing(read_metrics(root / "half")) == _without_timing(read_metrics(root / "straight"))
 
 
 def _close(a: dict, b: dict, keys, rtol: float) -> bool:
@@ -244,11 +234,14 @@ def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_overwritten(cli_runs
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
 
 
-def test_non_finite_training_stops_without_saving(tmp_path, compile_cache):
-    proc = run_cli([*TINY, f"runs_dir={tmp_path}", "name=nan", "total_steps=512", "ppo.learning_rate=1e30"],
-                   compile_cache)
-    assert proc.returncode == 1, proc.stderr[-2000:]
-    assert "non-finite" in proc.stderr
+@pytest.mark.xdist_group("trainer")  # after the straight run, whose compiled chunk (the XLA cache) it reuses
+def test_non_finite_training_stops_without_saving(tmp_path, capsys):
+    # In this process (no signal or device count involved): the learning rate is an argument of the
+    # compiled chunk, so this is the straight run's program.
+    status = train.main([*TINY, f"runs_dir={tmp_path}", "name=nan", "total_steps=512", "ppo.learning_rate=1e30"])
+    err = capsys.readouterr().err
+    assert status == 1, err[-2000:]
+    assert "non-finite" in err
     assert not list((tmp_path / "nan" / "checkpoints").glob("[0-9]*"))
 
 
@@ -277,12 +270,13 @@ def _start_and_stop(args, cache, wait_for: str, delay_s: float = 0.0):
     return proc.returncode, "".join(seen) + out, err
 
 
-def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path, compile_cache):
+def test_sigterm_saves_a_checkpoint_that_resumes_to_the_uninterrupted_result(cli_runs, tmp_path, compile_cache):
     """`kill` (SIGTERM) stops a run like Ctrl-C: exit 130 after saving the updates done so far, even when
     the run was started as a background job (SIGINT ignored). Stopped while it builds its pools (before
     the first chunk), a run saves update 0; resumed from there and stopped again after a chunk, with a
     checkpoint written after every chunk (a signal raising inside orbax's save broke it), it saves the
-    updates done; and it resumes from that checkpoint to the end."""
+    updates done; and it resumes from that checkpoint to the end, with the metrics of the straight run
+    bit for bit (the run's length and checkpoint interval change no number)."""
     run = tmp_path / "killed"
     status, _, err = _start_and_stop([*TINY, f"runs_dir={tmp_path}", "name=killed", "total_steps=100000000",
                                       "checkpoint_every=1"], compile_cache, "building level pools")
@@ -303,13 +297,17 @@ def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path, compile_cache):
     resumed = run_cli([f"resume={run}", f"total_steps={(last + 2) * 256}"], compile_cache)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"resumed {run} at update {last}" in resumed.stdout
-    assert [int(r["update"]) for r in read_metrics(run)] == list(range(1, last + 3))
-
-
-def test_plots_draw_the_training_figures(cli_runs, tmp_path):
-    from holonav_jax import plots
+    rows = read_metrics(run)
+    assert [int(r["update"]) for r in rows] == list(range(1, last + 3))
     root, _ = cli_runs
-    assert plots.main([str(root / "straight"), str(root / "half"), "--out", str(tmp_path)]) == 0
+    straight = read_metrics(root / "straight")
+    assert _without_timing(rows[:len(straight)]) == _without_timing(straight)
+
+
+def test_plots_draw_the_training_figures(cli_variants, tmp_path):
+    from holonav_jax import plots
+    root, _ = cli_variants
+    assert plots.main([str(root / "straight"), str(root / "two_devices_two_seeds"), "--out", str(tmp_path)]) == 0
     for name in ("training_success.png", "training_stage.png", "reward_terms.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert plots.main([str(tmp_path / "missing"), "--out", str(tmp_path)]) == 2

@@ -175,9 +175,10 @@ def test_truncation_auto_reset_and_final_observation(env7):
 
 def test_same_seed_same_result_and_seeds_differ(env7):
     env, params = env7
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))  # one trace for the three runs
+
     def run(seed):
         obs, state = batch_reset(env, params, 8, seed)
-        step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
         keys = jax.random.split(jax.random.PRNGKey(seed + 100), 8)
         return step(keys, state, jnp.tile(jnp.array([0.7, 0.3]), (8, 1)), params)
     a, b, c = run(0), run(0), run(1)

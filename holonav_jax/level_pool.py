@@ -15,7 +15,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from holonav_jax import lidar, maps, planner
+from holonav_jax import draws, lidar, maps, planner
 from holonav_jax.config import EnvConfig
 
 
@@ -48,11 +48,13 @@ def stage_row(stages: maps.StageRow, stage: jax.Array) -> maps.StageRow:
     return jax.tree_util.tree_map(lambda column: column[stage - 1], stages)
 
 
-def _sample_cell(key: jax.Array, mask: jax.Array, shape=()) -> tuple[jax.Array, jax.Array]:
-    """(row, col) of cells drawn uniformly from `mask` (any cell if the mask is empty)."""
+def _sample_cell(noise: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(row, col) of cells drawn uniformly from `mask` (any cell if the mask is empty), one per row of
+    `noise` (f32[..., H * W] standard Gumbel noise): `jax.random.categorical`'s Gumbel-max draw, with the
+    noise drawn by the caller (so that draws of several masks can share one threefry evaluation)."""
     logits = jnp.where(mask.reshape(-1), 0.0, -jnp.inf)
     logits = jnp.where(jnp.any(mask), logits, 0.0)
-    flat = jax.random.categorical(key, logits, shape=shape)
+    flat = jnp.argmax(noise + logits, axis=-1)
     return flat // mask.shape[1], flat % mask.shape[1]
 
 
@@ -68,22 +70,25 @@ def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow) -> Level:
     distance = maps.distance_transform(grids.occupied, res)
     radius = cfg.robot.radius
     spawn_ok = distance > radius + cfg.map.spawn_margin
-    goal_r, goal_c = _sample_cell(k_goal, spawn_ok)
+    cells = grids.occupied.size
+    goal_noise, start_noise = jax.vmap(lambda k: jax.random.gumbel(k, (cells,)))(jnp.stack([k_goal, k_start]))
+    goal_r, goal_c = _sample_cell(goal_noise, spawn_ok)
     geodesic = planner.cost_to_go(distance > radius, jnp.stack([goal_r, goal_c]), res)
     goal = _cell_centre(goal_r, goal_c, res)
     x, y = maps.cell_centres(cfg.map.size, res)
     straight = jnp.hypot(x - goal[0], y - goal[1])
     start_ok = (spawn_ok & jnp.isfinite(geodesic) & (straight >= row.goal_distance_min)
                 & (straight <= row.goal_distance_max))
-    start_r, start_c = _sample_cell(k_start, start_ok)
+    start_r, start_c = _sample_cell(start_noise, start_ok)
     # Sub-cell jitter keeps poses off the grid lines; spawn_margin covers it (|jitter| < res / sqrt 2).
-    jitter = jax.random.uniform(k_jitter, (2,), minval=-cfg.map.start_jitter, maxval=cfg.map.start_jitter) * res
-    heading = jax.random.uniform(k_heading, (), minval=-math.pi, maxval=math.pi)
+    jitter, heading = draws.uniforms([k_jitter, k_heading], [(2,), ()], [-cfg.map.start_jitter, -math.pi],
+                                     [cfg.map.start_jitter, math.pi])
+    jitter = jitter * res
     start = jnp.concatenate([_cell_centre(start_r, start_c, res) + jitter, heading[None]])
     # Crowd spawn points: free for the largest member and away from this level's (fixed) start.
     far_from_start = jnp.hypot(x - start[0], y - start[1]) >= cfg.crowd.robot_clearance
-    spawn_r, spawn_c = _sample_cell(k_spawn, (distance > cfg.map.spawn_clearance) & far_from_start,
-                                    (cfg.map.num_spawn_points,))
+    spawn_r, spawn_c = _sample_cell(jax.random.gumbel(k_spawn, (cfg.map.num_spawn_points, cells)),
+                                    (distance > cfg.map.spawn_clearance) & far_from_start)
     table = lidar.ray_tables(grids.occupied, cfg.run_cap)
     start_scan, _ = lidar.cast(lidar.table_lookup(table), grids.occupied.shape, res, start,
                                cfg.laser.num_beams, cfg.laser.max_range, cfg.laser.max_march_iters)

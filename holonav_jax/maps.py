@@ -14,6 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from holonav_jax import draws
 from holonav_jax.config import INDOOR, MIXED, MapConfig
 
 
@@ -61,11 +62,13 @@ def _static_obstacles(key: jax.Array, cfg: MapConfig, side_m: jax.Array, count: 
     k_kind, k_rad, k_pos = jax.random.split(key, 3)
     k_cluster, k_offset = jax.random.split(jax.random.fold_in(key, 1), 2)  # uniform maps keep their streams
     n = cfg.max_static
-    is_box = jax.random.uniform(k_kind, (n,)) < cfg.box_fraction
-    half = jax.random.uniform(k_rad, (n, 2), minval=cfg.obstacle_radius_min, maxval=cfg.obstacle_radius_max)
-    uniform = jax.random.uniform(k_pos, (n, 2), minval=0.0, maxval=1.0) * side_m
-    centres = jax.random.uniform(k_cluster, (cfg.num_clusters, 2), minval=cfg.cluster_margin,
-                                 maxval=1.0 - cfg.cluster_margin) * side_m
+    kind, half, unit_position, unit_centre = draws.uniforms(
+        [k_kind, k_rad, k_pos, k_cluster], [(n,), (n, 2), (n, 2), (cfg.num_clusters, 2)],
+        [0.0, cfg.obstacle_radius_min, 0.0, cfg.cluster_margin],
+        [1.0, cfg.obstacle_radius_max, 1.0, 1.0 - cfg.cluster_margin])
+    is_box = kind < cfg.box_fraction
+    uniform = unit_position * side_m
+    centres = unit_centre * side_m
     clustered = centres[jnp.arange(n) % cfg.num_clusters] + cluster_spread * jax.random.normal(k_offset, (n, 2))
     centre = jnp.where(cluster_spread > 0, jnp.clip(clustered, 0.0, side_m), uniform)
     x, y = cell_centres(cfg.size, cfg.resolution)
@@ -77,14 +80,12 @@ def _static_obstacles(key: jax.Array, cfg: MapConfig, side_m: jax.Array, count: 
     return shape & (jnp.arange(n) < count)[:, None, None]
 
 
-def _wall_positions(key: jax.Array, count: jax.Array, lo: jax.Array, hi: jax.Array, max_walls: int,
-                    jitter_fraction: float) -> jax.Array:
-    """f32[max_walls]: `count` wall coordinates evenly spread over (lo, hi), each moved by up to
-    `jitter_fraction` of the spacing; inactive = +inf."""
-    slots = jnp.arange(max_walls)
+def _wall_positions(jitter: jax.Array, count: jax.Array, lo: jax.Array, hi: jax.Array) -> jax.Array:
+    """f32[max_walls]: `count` wall coordinates evenly spread over (lo, hi), wall i moved by
+    `jitter[i]` (f32[max_walls], a fraction of the spacing); inactive = +inf."""
+    slots = jnp.arange(jitter.shape[0])
     spacing = (hi - lo) / (count + 1)
-    jitter = jax.random.uniform(key, (max_walls,), minval=-jitter_fraction, maxval=jitter_fraction) * spacing
-    pos = lo + (slots + 1) * spacing + jitter
+    pos = lo + (slots + 1) * spacing + jitter * spacing
     return jnp.where(slots < count, pos, jnp.inf)
 
 
@@ -100,39 +101,42 @@ def _walls(key: jax.Array, cfg: MapConfig, side_m: jax.Array, extent_x: jax.Arra
     mw = cfg.max_walls
     max_fit_x = jnp.floor(extent_x / cfg.room_min) - 1
     max_fit_y = jnp.floor(side_m / cfg.room_min) - 1
-    nv = jnp.minimum(jax.random.randint(k_nv, (), 1, mw + 1), max_fit_x).astype(jnp.int32)
-    nh = jnp.minimum(jax.random.randint(k_nh, (), 1, mw + 1), max_fit_y).astype(jnp.int32)
-    vx = _wall_positions(k_pv, nv, 0.0, extent_x, mw, cfg.wall_jitter)
+    counts = jax.vmap(lambda k: jax.random.randint(k, (), 1, mw + 1))(jnp.stack([k_nv, k_nh]))
+    nv = jnp.minimum(counts[0], max_fit_x).astype(jnp.int32)
+    nh = jnp.minimum(counts[1], max_fit_y).astype(jnp.int32)
+    # Wall jitters (fractions of the spacing) and door positions (fractions of each wall segment: the
+    # mw + 1 vertical walls have mw + 1 segments, the mw horizontal ones mw + 2).
+    jitter_v, jitter_h, door_v, door_h = draws.uniforms(
+        [k_pv, k_ph, k_dv, k_dh], [(mw,), (mw,), (mw + 1, mw + 1), (mw, mw + 2)],
+        [-cfg.wall_jitter, -cfg.wall_jitter, 0.0, 0.0], [cfg.wall_jitter, cfg.wall_jitter, 1.0, 1.0])
+    vx = _wall_positions(jitter_v, nv, 0.0, extent_x)
     vx = jnp.concatenate([vx, jnp.where(closing_wall, extent_x, jnp.inf)[None]])  # [mw + 1]
-    hy = _wall_positions(k_ph, nh, 0.0, side_m, mw, cfg.wall_jitter)  # [mw]
+    hy = _wall_positions(jitter_h, nh, 0.0, side_m)  # [mw]
     x, y = cell_centres(cfg.size, cfg.resolution)
     half_t = 0.5 * cfg.wall_thickness
     half_d = 0.5 * cfg.door_width
 
-    def door_centres(k, walls_across, n_walls):
+    def segments(walls_across):
         # Segments of a wall are delimited by the crossing walls (sorted, inactive ones at +inf).
         bounds = jnp.sort(walls_across)
-        lows = jnp.concatenate([jnp.zeros(1), bounds])
-        highs = jnp.concatenate([bounds, jnp.full(1, jnp.inf)])
-        u = jax.random.uniform(k, (n_walls, lows.shape[0]))
-        return lows, highs, u
+        return jnp.concatenate([jnp.zeros(1), bounds]), jnp.concatenate([bounds, jnp.full(1, jnp.inf)])
 
     # Vertical walls: segments along y, delimited by horizontal walls.
-    lows, highs, u = door_centres(k_dv, hy, mw + 1)
+    lows, highs = segments(hy)
     highs = jnp.minimum(highs, side_m)
     lo_ok = lows + half_t + half_d
     hi_ok = jnp.maximum(highs - half_t - half_d, lo_ok)
-    door_y = jnp.where(lows < side_m, lo_ok + u * (hi_ok - lo_ok), jnp.inf)  # [mw+1, segs]
+    door_y = jnp.where(lows < side_m, lo_ok + door_v * (hi_ok - lo_ok), jnp.inf)  # [mw+1, segs]
     on_v = jnp.abs(x[None] - vx[:, None, None]) <= half_t  # [mw+1, H, W]
     in_door_v = jnp.any(jnp.abs(y[None, None] - door_y[:, :, None, None]) <= half_d, axis=1)
     walls = jnp.any(on_v & ~in_door_v, axis=0)
 
     # Horizontal walls: segments along x, delimited by vertical walls, only over [0, extent_x].
-    lows, highs, u = door_centres(k_dh, vx, mw)
+    lows, highs = segments(vx)
     highs = jnp.minimum(highs, extent_x)
     lo_ok = lows + half_t + half_d
     hi_ok = jnp.maximum(highs - half_t - half_d, lo_ok)
-    door_x = jnp.where(lows < extent_x, lo_ok + u * (hi_ok - lo_ok), jnp.inf)  # [mw, segs]
+    door_x = jnp.where(lows < extent_x, lo_ok + door_h * (hi_ok - lo_ok), jnp.inf)  # [mw, segs]
     on_h = (jnp.abs(y[None] - hy[:, None, None]) <= half_t) & (x[None] <= extent_x + half_t)
     in_door_h = jnp.any(jnp.abs(x[None, None] - door_x[:, :, None, None]) <= half_d, axis=1)
     return walls | jnp.any(on_h & ~in_door_h, axis=0)
@@ -152,9 +156,10 @@ def generate_grids(key: jax.Array, cfg: MapConfig, stage: StageRow) -> Grids:
     extent_x = jnp.where(kind == MIXED, 0.5 * side_m, side_m)
     walls = _walls(k_walls, cfg, side_m, extent_x, closing_wall=kind == MIXED)
     walls = walls & ((kind == INDOOR) | (kind == MIXED))
-    known_obs = jnp.any(_static_obstacles(k_known, cfg, side_m, stage.known_static, stage.cluster_spread), axis=0)
-    unknown_obs = jnp.any(_static_obstacles(k_unknown, cfg, side_m, stage.unknown_static, stage.cluster_spread),
-                          axis=0)
+    # Known and unknown obstacles side by side: one compiled copy of the obstacle sampler, the same draws.
+    known_obs, unknown_obs = jax.vmap(
+        lambda k, count: jnp.any(_static_obstacles(k, cfg, side_m, count, stage.cluster_spread), axis=0))(
+        jnp.stack([k_known, k_unknown]), jnp.stack([stage.known_static, stage.unknown_static]))
     known = border | walls | known_obs
     return Grids(known=known, occupied=known | unknown_obs)
 

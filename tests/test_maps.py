@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from holonav_jax import draws, level_pool, maps
 from holonav_jax import env as env_lib
-from holonav_jax import maps
 from holonav_jax.config import MIXED, OUTDOOR, EnvConfig
 from tests import oracles
 
@@ -106,3 +106,30 @@ def test_layers_and_map_kinds(pools):
     mixed = by_stage[2].known[:, 1:149, 1:149]
     assert cfg.stages.map_kind[1] == MIXED
     assert mixed[:, :, :60].mean() > mixed[:, :, 90:].mean()
+
+
+def test_batched_uniforms_are_the_separate_draws():
+    """`draws.uniforms` relies on partitionable threefry (element i depends on the key and i only)."""
+    keys = list(jax.random.split(jax.random.PRNGKey(3), 4))
+    shapes = [(5,), (5, 2), (), (3, 7)]
+    low, high = [0.0, 0.2, -math.pi, -0.3], [1.0, 0.7, math.pi, 0.3]
+    got = jax.jit(lambda k, lo: draws.uniforms(k, shapes, lo, high))(keys, jnp.asarray(low))  # traced ranges too
+    for g, k, shape, lo, hi in zip(got, keys, shapes, low, high):
+        want = jax.random.uniform(k, shape, minval=lo, maxval=hi)
+        assert g.shape == shape
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(want))
+
+
+def test_cell_sampler_is_categorical_over_the_mask():
+    mask = np.zeros((6, 5), bool)
+    mask[1, 2] = mask[4, 0] = mask[5, 4] = True
+    logits = jnp.where(jnp.asarray(mask.reshape(-1)), 0.0, -jnp.inf)
+    for seed in range(5):
+        key = jax.random.PRNGKey(seed)
+        noise = jax.random.gumbel(key, (7, mask.size))
+        rows, cols = level_pool._sample_cell(noise, jnp.asarray(mask))
+        want = jax.random.categorical(key, logits, shape=(7,))
+        np.testing.assert_array_equal(np.asarray(rows) * 5 + np.asarray(cols), np.asarray(want))
+        assert mask[np.asarray(rows), np.asarray(cols)].all()
+    rows, cols = level_pool._sample_cell(jax.random.gumbel(key, (mask.size,)), jnp.zeros((6, 5), bool))
+    assert 0 <= int(rows) < 6 and 0 <= int(cols) < 5  # an empty mask: any cell

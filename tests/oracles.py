@@ -55,28 +55,31 @@ def laser(occupied: np.ndarray, resolution: float, pose, num_beams: int, max_ran
 def dijkstra(traversable: np.ndarray, goal_rc, resolution: float) -> np.ndarray:
     """8-connected Dijkstra with the wavefront's rules (diagonal only past two free orthogonals)."""
     h, w = traversable.shape
-    dist = np.full((h, w), np.inf)
+    free = traversable.tolist()  # Python lists: element access is several times faster than numpy's
+    dist = [[math.inf] * w for _ in range(h)]
     gr, gc = goal_rc
-    if not traversable[gr, gc]:
-        return dist
-    dist[gr, gc] = 0.0
+    if not free[gr][gc]:
+        return np.asarray(dist)
+    dist[gr][gc] = 0.0
     heap = [(0.0, gr, gc)]
-    moves = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]
+    diagonal = resolution * math.sqrt(2.0)
+    moves = [(1, 0, resolution), (-1, 0, resolution), (0, 1, resolution), (0, -1, resolution),
+             (1, 1, diagonal), (1, -1, diagonal), (-1, 1, diagonal), (-1, -1, diagonal)]
     while heap:
         d, r, c = heapq.heappop(heap)
-        if d > dist[r, c]:
+        if d > dist[r][c]:
             continue
-        for dr, dc in moves:
+        for dr, dc, step in moves:
             nr, nc = r + dr, c + dc
-            if not (0 <= nr < h and 0 <= nc < w and traversable[nr, nc]):
+            if not (0 <= nr < h and 0 <= nc < w and free[nr][nc]):
                 continue
-            if dr and dc and not (traversable[r + dr, c] and traversable[r, c + dc]):
+            if dr and dc and not (free[r + dr][c] and free[r][c + dc]):
                 continue
-            nd = d + resolution * (math.sqrt(2.0) if dr and dc else 1.0)
-            if nd < dist[nr, nc]:
-                dist[nr, nc] = nd
+            nd = d + step
+            if nd < dist[nr][nc]:
+                dist[nr][nc] = nd
                 heapq.heappush(heap, (nd, nr, nc))
-    return dist
+    return np.asarray(dist)
 
 
 def point_clearance(occupied: np.ndarray, resolution: float, x: float, y: float) -> float:

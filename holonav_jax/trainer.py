@@ -141,6 +141,21 @@ def renew_pool(prog: Program, ts: TrainState, refresh_key: jax.Array, switched: 
     return ts._replace(env_params=env_params, key=jnp.where(switched, key, ts.key)), k_restart
 
 
+def _over_seeds(fn):
+    """`jax.vmap(fn)` over the leading seed axis; with a single seed, `fn` on that seed's slice.
+
+    One seed (the default) skips the vmap: batching the many while loops of level generation and the
+    laser would make tracing and compiling slower and wrap every loop in selects for a batch of one."""
+    def one_seed(*args):
+        out = fn(*jax.tree_util.tree_map(lambda x: x[0], args))
+        return jax.tree_util.tree_map(lambda x: x[None], out)
+
+    def mapped(*args):
+        seeds = jax.tree_util.tree_leaves(args)[0].shape[0]
+        return one_seed(*args) if seeds == 1 else jax.vmap(fn)(*args)
+    return mapped
+
+
 def update_seeds(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
     """One update of every seed (leading axis S), its pool renewal, and the restart of every episode of
     the seeds that switched stage.
@@ -148,15 +163,15 @@ def update_seeds(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, j
     Restarting is costly, so it runs only when some seed switches: under the seed vmap a cond on a
     per-seed flag would become a select and restart every update.
     """
-    ts, metrics, refresh_keys = jax.vmap(lambda s: update(prog, s))(ts)
+    ts, metrics, refresh_keys = _over_seeds(lambda s: update(prog, s))(ts)
     switched = metrics["next_stage"] != metrics["stage"]
-    ts, restart_keys = jax.vmap(lambda s, k, sw, st: renew_pool(prog, s, k, sw, st))(
+    ts, restart_keys = _over_seeds(lambda s, k, sw, st: renew_pool(prog, s, k, sw, st))(
         ts, refresh_keys, switched, metrics["next_stage"])
     metrics["invalid_levels"] = jnp.sum(~ts.env_params.pool.levels.valid, axis=1)
     env_ids = _local_env_ids(prog.cfg, jax.lax.axis_index(ENV_AXIS))
 
     def restart(ts):
-        fresh = jax.vmap(lambda p, k: ppo.initial_rollout_state(prog.env, p, prog.cfg.network, k, env_ids))(
+        fresh = _over_seeds(lambda p, k: ppo.initial_rollout_state(prog.env, p, prog.cfg.network, k, env_ids))(
             ts.env_params, restart_keys)
         rollout = jax.tree_util.tree_map(
             lambda new, old: jnp.where(switched.reshape(switched.shape + (1,) * (new.ndim - 1)), new, old),

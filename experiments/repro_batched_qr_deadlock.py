@@ -47,9 +47,11 @@ def main() -> None:
 
     # The stage table and stage are arguments, not closed-over constants (XLA would constant-fold the
     # map generation), as in `trainer.make_init`.
+    numbers = trainer.init_numbers(prog)
+
     def init(keys, table, st):
         def one(key):
-            return trainer.init_seed(prog, key, table, st)
+            return trainer.init_seed(prog, key, table, st, numbers)
         return jax.vmap(one)(keys) if args.init == "vmap" else jax.lax.map(one, keys)
 
     keys = jax.vmap(jax.random.PRNGKey)(np.arange(args.seeds))

@@ -117,15 +117,20 @@ class NavEnv:
 
     def params_with_pool(self, pool: LevelPool) -> EnvParams:
         """Parameters from the config around an existing `pool` (jittable)."""
+        return self.params_without_pool()._replace(stage=pool.levels.stage[0], pool=pool)
+
+    def params_without_pool(self) -> EnvParams:
+        """The config's numbers as parameters, with `pool` None and `stage` the config's. A jitted builder
+        takes them as an argument (instead of making them constants), so a changed number reuses it."""
         cfg = self.config
         r = cfg.robot
         limits = RobotLimits(*(jnp.float32(v) for v in (r.v_min, r.v_max, r.omega_max, r.goal_radius, r.dt)))
-        return EnvParams(stages=stage_table(cfg), stage=pool.levels.stage[0],
+        return EnvParams(stages=stage_table(cfg), stage=jnp.int32(cfg.stage),
                          reward=RewardParams.from_config(cfg.reward),
                          robot=limits, max_steps=jnp.int32(cfg.episode_steps),
                          subgoal_lookahead=jnp.float32(cfg.plan.subgoal_lookahead),
                          replan_distance=jnp.float32(cfg.plan.replan_distance), pool_reserve=jnp.int32(0),
-                         eval_mode=jnp.asarray(False), pool=pool)
+                         eval_mode=jnp.asarray(False), pool=None)
 
     def observation_space(self, params: EnvParams) -> Box:
         cfg = self.config

@@ -71,20 +71,36 @@ def _local_env_ids(cfg: TrainConfig, device_index) -> jax.Array:
     return device_index * local + jnp.arange(local)
 
 
-def init_seed(prog: Program, key: jax.Array, stages, stage: jax.Array) -> TrainState:
+class InitNumbers(NamedTuple):
+    """The config's numbers in the initial state, passed to the jitted init as arguments rather than baked
+    in as constants, so that a run with another learning rate, reward weight or threshold reuses the
+    compiled init (as it reuses the chunk, which reads them from the state)."""
+
+    env_params: EnvParams  # without a pool
+    hyper: Hyper
+    optimizer: Any  # the optimizer's injected hyperparameters (learning rate, gradient clip)
+
+
+def init_numbers(prog: Program) -> InitNumbers:
+    cfg = prog.cfg
+    env_params = prog.env.params_without_pool()._replace(pool_reserve=jnp.int32(cfg.pool_reserve()))
+    hyper = Hyper(ppo=ppo.PPOHyper.from_config(cfg.ppo),
+                  curriculum=curriculum.CurriculumParams.from_config(cfg.curriculum))
+    return InitNumbers(env_params=env_params, hyper=hyper, optimizer=prog.optimizer.init({}).hyperparams)
+
+
+def init_seed(prog: Program, key: jax.Array, stages, stage: jax.Array, numbers: InitNumbers) -> TrainState:
     """One seed's initial state (all environments, unsharded). Jittable; mapped over seeds by `make_init`. The stage
     table and stage are arguments, not constants: XLA would otherwise constant-fold map generation."""
     cfg, env = prog.cfg, prog.env
     k_pool, k_net, k_env, key = jax.random.split(key, 4)
-    base = env.params_with_pool(env_lib.level_pool.build_pool(k_pool, env.config, stages, stage))
-    env_params = base._replace(pool_reserve=jnp.int32(cfg.pool_reserve()))
+    pool = env_lib.level_pool.build_pool(k_pool, env.config, stages, stage)
+    env_params = numbers.env_params._replace(stage=pool.levels.stage[0], pool=pool)
     rollout = ppo.initial_rollout_state(env, env_params, cfg.network, k_env, jnp.arange(cfg.num_envs))
     params = prog.network.init(k_net, networks.initial_carry(cfg.network, (1,)), rollout.obs[:1], rollout.start[:1])
-    return TrainState(params=params, opt_state=prog.optimizer.init(params), rollout=rollout,
-                      env_params=env_params, curriculum=curriculum.initial_state(),
-                      hyper=Hyper(ppo=ppo.PPOHyper.from_config(cfg.ppo),
-                                  curriculum=curriculum.CurriculumParams.from_config(cfg.curriculum)),
-                      key=key, update=jnp.int32(0))
+    opt_state = prog.optimizer.init(params)._replace(hyperparams=numbers.optimizer)
+    return TrainState(params=params, opt_state=opt_state, rollout=rollout, env_params=env_params,
+                      curriculum=curriculum.initial_state(), hyper=numbers.hyper, key=key, update=jnp.int32(0))
 
 
 def _all_finite(tree) -> jax.Array:
@@ -191,20 +207,27 @@ def state_shardings(prog: Program, state: TrainState):
     return jax.tree_util.tree_map(lambda spec: NamedSharding(prog.mesh, spec), state_specs(state))
 
 
-def make_init(prog: Program):
-    """`keys[S] -> TrainState` stacked over seeds (jitted), placed with its shardings."""
-    stages = env_lib.stage_table(prog.env.config)
-    stage = jnp.int32(prog.cfg.curriculum.start_stage)
+def init_program(prog: Program):
+    """(jitted init, its arguments after the seed keys): `jitted(keys[S], *arguments)` is the TrainState
+    stacked over seeds, placed with its shardings. The stage table, start stage and the config's numbers
+    are arguments, so configs that differ only in numbers share one compiled init."""
     # lax.map, not vmap: under vmap the orthogonal initialiser's QR becomes a batched LAPACK call, and on
     # jaxlib 0.10.2's CPU backend two batched QRs running at once can deadlock the intra-op thread pool
     # (each waits in ParallelBatchMap for work queued behind the other; experiments/repro_batched_qr_deadlock.py).
-    def per_seed(keys, table, st):
-        return jax.lax.map(lambda k: init_seed(prog, k, table, st), keys)
+    def per_seed(keys, table, st, numbers):
+        return jax.lax.map(lambda k: init_seed(prog, k, table, st, numbers), keys)
 
-    abstract = jax.eval_shape(per_seed, jax.random.split(jax.random.PRNGKey(0), 1), stages, stage)
+    arguments = (env_lib.stage_table(prog.env.config), jnp.int32(prog.cfg.curriculum.start_stage), init_numbers(prog))
+    abstract = jax.eval_shape(per_seed, jax.random.split(jax.random.PRNGKey(0), 1), *arguments)
     jitted = jax.jit(per_seed, out_shardings=jax.tree_util.tree_map(lambda s: NamedSharding(prog.mesh, s),
                                                                      state_specs(abstract)))
-    return lambda keys: jitted(keys, stages, stage)
+    return jitted, arguments
+
+
+def make_init(prog: Program):
+    """`keys[S] -> TrainState` stacked over seeds (jitted), placed with its shardings."""
+    jitted, arguments = init_program(prog)
+    return lambda keys: jitted(keys, *arguments)
 
 
 def make_chunk(prog: Program, example: TrainState):

@@ -362,3 +362,20 @@ def test_cpu_device_count_splits_the_default_arenas_evenly():
     assert counts == {1: 1, 2: 2, 3: 2, 6: 4, 8: 8, 12: 8, 16: 16, 64: 32, 128: 32}
     for devices in counts.values():  # the defaults validate on every one of them
         validate(TrainConfig().with_env_resolved(), devices)
+
+
+def test_a_changed_number_reuses_the_compiled_init():
+    """The config's numbers are arguments of the jitted init, not constants: the learning rate, PPO and
+    curriculum numbers, reward weights and the episode length change its arguments, not its program (so
+    a run with other numbers finds it in the XLA cache)."""
+    def lowered(args):
+        cfg = validate(cli.parse(TrainConfig, [*TINY, *args]).with_env_resolved(), jax.device_count())
+        jitted, arguments = trainer.init_program(trainer.make_program(cfg))
+        return jitted.lower(jax.vmap(jax.random.PRNGKey)(np.arange(1)), *arguments).as_text(), arguments[-1]
+
+    base, numbers = lowered([])
+    other, other_numbers = lowered(["ppo.learning_rate=1e-3", "ppo.clip_epsilon=0.3", "curriculum.min_episodes=7",
+                                    "curriculum.advance_success=0.7", "env.reward.goal=3.0", "env.episode_steps=80"])
+    assert float(numbers.optimizer["learning_rate"]) != float(other_numbers.optimizer["learning_rate"])
+    assert int(numbers.env_params.max_steps) == 64 and int(other_numbers.env_params.max_steps) == 80
+    assert other == base

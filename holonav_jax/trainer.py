@@ -82,6 +82,7 @@ class InitNumbers(NamedTuple):
 
 
 def init_numbers(prog: Program) -> InitNumbers:
+    """The config's numbers of `prog` as concrete arrays (computed outside jit), for `init_seed`."""
     cfg = prog.cfg
     env_params = prog.env.params_without_pool()._replace(pool_reserve=jnp.int32(cfg.pool_reserve()))
     hyper = Hyper(ppo=ppo.PPOHyper.from_config(cfg.ppo),

@@ -111,7 +111,7 @@ class NavEnv:
         """Parameters from the config, with a freshly built pool for `config.stage`."""
         cfg = self.config
         key = jax.random.PRNGKey(cfg.pool_seed) if key is None else key
-        pool = _build_pool_jit(cfg)(key, stage_table(cfg), jnp.int32(cfg.stage))
+        pool = pool_builder(cfg)(key, stage_table(cfg), jnp.int32(cfg.stage))
         check_pool(pool, cfg.stage, cfg)
         return self.params_with_pool(pool)
 
@@ -372,24 +372,43 @@ def check_pool(pool: LevelPool, stage, cfg: EnvConfig) -> None:
 
 
 @functools.lru_cache(maxsize=None)
-def _build_pool_jit(cfg: EnvConfig):
+def pool_builder(cfg: EnvConfig):
+    """The compiled pool builder of `cfg` (one per config): `(key, stage table, stage) -> LevelPool` of
+    `cfg.pool_size` fresh levels. The table and stage are arguments, not constants (XLA would otherwise
+    constant-fold map generation), so every stage, stage table and seed shares one compiled program, and
+    configs that differ only outside the level (agent, rewards) share it through the XLA cache."""
     return jax.jit(lambda key, stages, stage: level_pool.build_pool(key, cfg, stages, stage))
 
 
 @functools.lru_cache(maxsize=None)
-def _refresh_pool_jit(cfg: EnvConfig, count: int):
-    return jax.jit(lambda key, pool, stages, stage: level_pool.refresh_pool(key, pool, cfg, stages, stage, count))
+def _replace_levels_jit(cfg: EnvConfig, batch: int):
+    """One compiled `level_pool.replace_levels` loop per config and batch, shared by `refresh_pool` and
+    `rebuild_pool`."""
+    return jax.jit(lambda pool, keys, count, first_slot, stages, stage: level_pool.replace_levels(
+        pool, keys, count, first_slot, cfg, stages, stage, batch))
 
 
-def rebuild_pool(env: NavEnv, key: jax.Array, params: EnvParams, stage: jax.Array) -> EnvParams:
-    """Params with the whole pool rebuilt for `stage` (jittable; a curriculum stage switch)."""
-    pool = level_pool.build_pool(key, env.config, params.stages, stage)
+def rebuild_pool(env: NavEnv, key: jax.Array, params: EnvParams, stage: jax.Array,
+                 batch: int = level_pool.GENERATION_BATCH) -> EnvParams:
+    """Params with the whole pool rebuilt for `stage` (jittable; a curriculum stage switch): the levels
+    a fresh pool (`level_pool.build_pool`) draws from `key`, the cursor at slot 0. `batch` levels are
+    generated side by side (memory against speed; it changes no level)."""
+    size = env.config.pool_size
+    pool = _replace_levels_jit(env.config, batch)(params.pool, jax.random.split(key, size), jnp.int32(size),
+                                                  jnp.int32(0), params.stages, stage)
     return params._replace(pool=pool, stage=jnp.asarray(stage, jnp.int32))
 
 
-def refresh_pool(env: NavEnv, key: jax.Array, params: EnvParams, count: int) -> EnvParams:
-    """Params with `count` pool levels replaced by fresh ones of `params.stage` (jittable)."""
-    pool = level_pool.refresh_pool(key, params.pool, env.config, params.stages, params.stage, count)
+def refresh_pool(env: NavEnv, key: jax.Array, params: EnvParams, count: int,
+                 batch: int = level_pool.GENERATION_BATCH) -> EnvParams:
+    """Params with the `count` pool levels next in line (round robin from the pool's cursor) replaced by
+    fresh ones of `params.stage` (jittable): the first `count` levels a rebuild from `key` would draw.
+    It runs the compiled program of `rebuild_pool` with the same `batch`, whatever the count."""
+    size = env.config.pool_size
+    if not 0 <= count <= size:
+        raise ValueError(f"refresh_pool: count={count} must lie in 0..pool_size ({size})")
+    pool = _replace_levels_jit(env.config, batch)(params.pool, jax.random.split(key, size), jnp.int32(count),
+                                                  params.pool.cursor, params.stages, params.stage)
     return params._replace(pool=pool)
 
 

@@ -40,7 +40,7 @@ class Level(NamedTuple):
 
 class LevelPool(NamedTuple):
     levels: Level  # every field with a leading axis of size `pool_size`
-    cursor: jax.Array  # int32: next slot `refresh_pool` overwrites
+    cursor: jax.Array  # int32: next slot `replace_levels` overwrites in a refresh
 
 
 def stage_row(stages: maps.StageRow, stage: jax.Array) -> maps.StageRow:
@@ -164,12 +164,3 @@ def replace_levels(pool: LevelPool, keys: jax.Array, count: jax.Array, first_slo
 
     _, levels = jax.lax.while_loop(cond, body, (jnp.int32(0), pool.levels))
     return LevelPool(levels=levels, cursor=(first_slot + count) % size)
-
-
-def refresh_pool(key: jax.Array, pool: LevelPool, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array,
-                 count: int) -> LevelPool:
-    """Replace `count` levels (round robin from `pool.cursor`) with fresh ones of `stage` (jittable)."""
-    fresh = generate_levels(key, cfg, stages, stage, count)
-    slots = (pool.cursor + jnp.arange(count)) % cfg.pool_size
-    levels = jax.tree_util.tree_map(lambda old, new: old.at[slots].set(new), pool.levels, fresh)
-    return LevelPool(levels=levels, cursor=(pool.cursor + count) % cfg.pool_size)

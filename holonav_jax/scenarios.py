@@ -22,7 +22,6 @@ import jax
 import jax.numpy as jnp
 
 from holonav_jax import env as env_lib
-from holonav_jax import level_pool
 from holonav_jax.config import NUM_STAGES, OUTDOOR, EnvConfig, StageTable
 
 
@@ -99,19 +98,9 @@ def build_params(env: env_lib.NavEnv, scenario: Scenario) -> env_lib.EnvParams:
     evaluation mode on. The same scenario gives the same maps for every planner."""
     check(scenario)
     table = env_lib.stage_table(dataclasses.replace(env.config, stages=scenario.stage_table()))
-    pool = _build(env.config)(jax.random.PRNGKey(scenario.seed), table, jnp.int32(1))
+    pool = env_lib.pool_builder(env.config)(jax.random.PRNGKey(scenario.seed), table, jnp.int32(1))
     env_lib.check_pool(pool, scenario.name, env.config)
     return env.params_with_pool(pool)._replace(stages=table, eval_mode=jnp.asarray(True))
-
-
-_BUILDERS: dict = {}
-
-
-def _build(cfg: EnvConfig):
-    if cfg not in _BUILDERS:
-        # The stage is an argument, not a constant: XLA would otherwise constant-fold map generation.
-        _BUILDERS[cfg] = jax.jit(lambda key, table, stage: level_pool.build_pool(key, cfg, table, stage))
-    return _BUILDERS[cfg]
 
 
 def episode_levels(scenario: Scenario, episodes: int) -> jax.Array:

@@ -11,7 +11,7 @@ import pytest
 
 import holonav_jax
 from holonav_jax import env as env_lib
-from holonav_jax import level_pool, lidar, rewards
+from holonav_jax import lidar, rewards
 from tests import jitted, oracles
 from tests.conftest import tree_allclose, tree_equal
 
@@ -264,28 +264,38 @@ def test_crowd_moves_and_never_enters_walls(env6):
 
 # ------------------------------------------------------------------------------------- pool
 def test_refresh_replaces_round_robin_and_rebuild_switches_stage(env7):
+    """A refresh replaces the slots from the cursor on (wrapping round), with the first levels a fresh
+    pool (`level_pool.build_pool`, the compiled builder of the fixture) draws from the same key; a
+    rebuild gives the whole fresh pool of the new stage. Both run one compiled `replace_levels` loop (the
+    trainer's), here 3 levels at a time, so that a rebuild and a refresh of 2 end in a cut batch."""
     env, params = env7
-    fresh = jax.jit(lambda k, p: env_lib.refresh_pool(env, k, p, 2))(jax.random.PRNGKey(9), params)
-    old, new = params.pool.levels, fresh.pool.levels
-    assert int(fresh.pool.cursor) == 2
-    assert not np.allclose(old.start[:2], new.start[:2])
-    np.testing.assert_array_equal(old.occupied[2:], new.occupied[2:])
-    rebuilt = jax.jit(lambda k, p, s: env_lib.rebuild_pool(env, k, p, s))(jax.random.PRNGKey(1), params, jnp.int32(3))
-    assert int(rebuilt.stage) == 3 and (np.asarray(rebuilt.pool.levels.stage) == 3).all()
-    assert bool(rebuilt.pool.levels.valid.all())
+    size = env.config.pool_size
+    build = env_lib.pool_builder(env.config)
 
-    # The trainer's single loop (`replace_levels`, 3 levels at a time, so both cases end in a cut batch)
-    # gives the very same levels from the same keys.
-    cfg, size = env.config, env.config.pool_size
-    replace = jax.jit(lambda pool, keys, count, stage: level_pool.replace_levels(
-        pool, keys, count, pool.cursor, cfg, params.stages, stage, batch=3))
-    keys = jnp.concatenate([jax.random.split(jax.random.PRNGKey(9), 2),
-                            jax.random.split(jax.random.PRNGKey(0), size - 2)])  # padding, unused
-    looped = replace(params.pool, keys, jnp.int32(2), params.stage)
-    assert int(looped.cursor) == 2 and tree_equal(looped.levels, fresh.pool.levels)
-    looped = replace(params.pool._replace(cursor=jnp.int32(0)), jax.random.split(jax.random.PRNGKey(1), size),
-                     jnp.int32(size), jnp.int32(3))
-    assert int(looped.cursor) == 0 and tree_equal(looped.levels, rebuilt.pool.levels)
+    def levels_at(levels, slots):
+        return jax.tree_util.tree_map(lambda a: np.asarray(a)[slots], levels)
+
+    fresh = env_lib.refresh_pool(env, jax.random.PRNGKey(9), params, 2, batch=3)
+    drawn = build(jax.random.PRNGKey(9), params.stages, params.stage).levels
+    old, new = params.pool.levels, fresh.pool.levels
+    assert int(params.pool.cursor) == 0 and int(fresh.pool.cursor) == 2
+    assert tree_equal(levels_at(new, [0, 1]), levels_at(drawn, [0, 1]))
+    assert not np.allclose(old.start[:2], new.start[:2])
+    assert tree_equal(levels_at(new, np.arange(2, size)), levels_at(old, np.arange(2, size)))
+
+    wrapped = env_lib.refresh_pool(env, jax.random.PRNGKey(5), params._replace(
+        pool=params.pool._replace(cursor=jnp.int32(size - 1))), 3, batch=3)
+    drawn = build(jax.random.PRNGKey(5), params.stages, params.stage).levels
+    assert int(wrapped.pool.cursor) == 2
+    assert tree_equal(levels_at(wrapped.pool.levels, [size - 1, 0, 1]), levels_at(drawn, [0, 1, 2]))
+    assert tree_equal(levels_at(wrapped.pool.levels, np.arange(2, size - 1)), levels_at(old, np.arange(2, size - 1)))
+
+    rebuilt = env_lib.rebuild_pool(env, jax.random.PRNGKey(1), fresh, jnp.int32(3), batch=3)
+    assert int(rebuilt.stage) == 3 and int(rebuilt.pool.cursor) == 0
+    assert (np.asarray(rebuilt.pool.levels.stage) == 3).all() and bool(rebuilt.pool.levels.valid.all())
+    assert tree_equal(rebuilt.pool.levels, build(jax.random.PRNGKey(1), params.stages, jnp.int32(3)).levels)
+    with pytest.raises(ValueError, match="count"):
+        env_lib.refresh_pool(env, jax.random.PRNGKey(9), params, size + 1)
 
 
 def test_evaluation_mode_counts_collision_events_and_goes_on(env7):

@@ -29,7 +29,7 @@ def test_distance_transform_matches_brute_force():
 def pools():
     """An 8-level pool of every stage, from one compiled builder."""
     cfg = EnvConfig(pool_size=8).validate()
-    build = env_lib._build_pool_jit(cfg)
+    build = env_lib.pool_builder(cfg)
     stages = env_lib.stage_table(cfg)
     return cfg, {s: jax.device_get(build(jax.random.PRNGKey(s), stages, jnp.int32(s)).levels) for s in range(1, 8)}
 

@@ -56,6 +56,8 @@ def pytest_unconfigure(config):
         shutil.rmtree(path, ignore_errors=True)
 
 
+# The environments of the tests have pools of 8 levels and the default laser, so one compiled pool
+# builder (from the XLA cache) serves them all, whatever their agent, stage or reward settings.
 @pytest.fixture(scope="session")
 def env7():
     """Stage 7 (outdoor, known + unknown static, 16 dynamic), a small pool."""
@@ -65,7 +67,7 @@ def env7():
 @pytest.fixture(scope="session")
 def env1():
     """Agent 1 (plan, subgoal, waypoints) on stage 4 (indoor, known + unknown static), a small pool."""
-    return holonav_jax.make(agent=1, stage=4, pool_size=4)
+    return holonav_jax.make(agent=1, stage=4, pool_size=8)
 
 
 @pytest.fixture(scope="session")

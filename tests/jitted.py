@@ -1,12 +1,17 @@
-"""Jitted environment functions, one compiled copy per environment for the whole test session.
+"""Jitted library functions, one compiled copy per environment (or laser setting) for the whole session.
 
-Run eagerly, the first `env.reset` of an environment takes ~15 s on a 2-core CPU (every operation and
-loop of it compiled on its own) against ~1.5 s jitted; a fresh `jax.jit(...)` per test would trace again.
+Run eagerly, every operation and loop of a function is compiled on its own: the first `env.reset` of an
+environment takes ~15 s on a 2-core CPU against ~1.5 s jitted, and an eager laser scan compiles ~60
+small programs. A fresh `jax.jit(...)` per test would trace again.
 """
 
 from __future__ import annotations
 
+import functools
+
 import jax
+
+from holonav_jax import lidar
 
 _CACHE: dict = {}
 
@@ -22,6 +27,16 @@ def reset(env):
     return _cached("reset", env, lambda: jax.jit(env.reset))
 
 
+def batch_reset(env):
+    """jitted `env.reset` vmapped over keys: `(keys [n, 2], params) -> (obs [n, ...], state [n, ...])`."""
+    return _cached("batch_reset", env, lambda: jax.jit(jax.vmap(env.reset, in_axes=(0, None))))
+
+
+def batch_step(env):
+    """jitted `env.step` vmapped over keys, states and actions (params shared)."""
+    return _cached("batch_step", env, lambda: jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None))))
+
+
 def step(env):
     """jitted `env.step(key, state, action, params)` (auto-resets at episode ends)."""
     return _cached("step", env, lambda: jax.jit(env.step))
@@ -30,3 +45,11 @@ def step(env):
 def step_env(env):
     """jitted `env.step_env(key, state, action, params)` (no auto-reset)."""
     return _cached("step_env", env, lambda: jax.jit(env.step_env))
+
+
+@functools.lru_cache(maxsize=None)
+def scan(resolution: float, num_beams: int, max_range: float, with_circles: bool):
+    """jitted `lidar.scan`: `(grid, pose[, circles]) -> ranges [num_beams]` in metres."""
+    if with_circles:
+        return jax.jit(lambda g, p, c: lidar.scan(g, resolution, p, num_beams, max_range, c))
+    return jax.jit(lambda g, p: lidar.scan(g, resolution, p, num_beams, max_range))

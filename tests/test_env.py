@@ -11,7 +11,7 @@ import pytest
 
 import holonav_jax
 from holonav_jax import env as env_lib
-from holonav_jax import lidar, rewards
+from holonav_jax import rewards
 from tests import jitted, oracles
 from tests.conftest import tree_allclose, tree_equal
 
@@ -48,12 +48,12 @@ def test_spaces(env7):
 
 # ------------------------------------------------------------------------------------- helpers
 def batch_reset(env, params, n, seed=0):
-    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(jax.random.PRNGKey(seed), n), params)
+    return jitted.batch_reset(env)(jax.random.split(jax.random.PRNGKey(seed), n), params)
 
 
 def full_scan(params, level_id, pose, circles):
     occupied = params.pool.levels.occupied[level_id]
-    return np.asarray(lidar.scan(occupied, 0.1, pose, 360, 3.5, circles))
+    return np.asarray(jitted.scan(0.1, 360, 3.5, True)(occupied, pose, circles))
 
 
 # ------------------------------------------------------------------------------------- reset / step
@@ -122,32 +122,35 @@ def test_reaching_the_goal_is_a_success(env7):
 def test_geodesic_approach_pays_for_progress_along_the_known_map():
     """`reward.approach_geodesic`: the approach term's distance is the numpy Dijkstra field of the
     inflated known map (plus the hop from the robot to a cell centre), before and after every step."""
-    env, params = holonav_jax.make(agent=2, stage=2, pool_size=2, **{"reward.approach_geodesic": True})
+    env, params = holonav_jax.make(agent=2, stage=2, pool_size=8, **{"reward.approach_geodesic": True})
     levels = jax.device_get(params.pool.levels)
-    _, state = jitted.reset(env)(jax.random.PRNGKey(4), params)
-    lid = int(state.level_id)
-    assert np.array_equal(levels.known[lid], levels.occupied[lid])  # stage 2: `distance` is the known map's
     res, w = env.config.map.resolution, params.reward
-    traversable = levels.distance[lid] > env.config.robot.radius
-    goal_rc = tuple(int(v) for v in np.floor(levels.goal[lid][::-1] / res))
-    field = oracles.dijkstra(traversable, goal_rc, res)
     from tests.test_planner import _field_distance_oracle
 
     step = jitted.step_env(env)
     rng = np.random.default_rng(0)
-    before = _field_distance_oracle(field, np.asarray(state.pose[:2]), res)
-    assert float(state.goal_distance) == pytest.approx(before, abs=1e-4)
     checked = 0
-    for t in range(60):
-        action = jnp.array([0.8, rng.uniform(-1.5, 1.5)])
-        _, state, _, terminated, _, info = step(jax.random.PRNGKey(t), state, action, params)
-        after = _field_distance_oracle(field, np.asarray(state.pose[:2]), res)
-        if not (math.isfinite(before) and math.isfinite(after)) or bool(terminated):
+    for episode in range(4):  # episodes until 10 steps were checked (one may end early, at an obstacle)
+        _, state = jitted.reset(env)(jax.random.PRNGKey(4 + episode), params)
+        lid = int(state.level_id)
+        assert np.array_equal(levels.known[lid], levels.occupied[lid])  # stage 2: `distance` is the known map's
+        traversable = levels.distance[lid] > env.config.robot.radius
+        goal_rc = tuple(int(v) for v in np.floor(levels.goal[lid][::-1] / res))
+        field = oracles.dijkstra(traversable, goal_rc, res)
+        before = _field_distance_oracle(field, np.asarray(state.pose[:2]), res)
+        assert float(state.goal_distance) == pytest.approx(before, abs=1e-4)
+        for t in range(60):
+            action = jnp.array([0.8, rng.uniform(-1.5, 1.5)])
+            _, state, _, terminated, _, info = step(jax.random.PRNGKey(t), state, action, params)
+            after = _field_distance_oracle(field, np.asarray(state.pose[:2]), res)
+            if not (math.isfinite(before) and math.isfinite(after)) or bool(terminated):
+                break
+            progress = before - after
+            want = (float(w.approach_closer) if progress > 0 else float(w.approach_farther)) * progress
+            assert float(info["reward_terms"]["approach"]) == pytest.approx(want, abs=1e-4)
+            before, checked = after, checked + 1
+        if checked >= 10:
             break
-        progress = before - after
-        want = (float(w.approach_closer) if progress > 0 else float(w.approach_farther)) * progress
-        assert float(info["reward_terms"]["approach"]) == pytest.approx(want, abs=1e-4)
-        before, checked = after, checked + 1
     assert checked >= 10
 
 
@@ -175,20 +178,20 @@ def test_truncation_auto_reset_and_final_observation(env7):
 
 def test_same_seed_same_result_and_seeds_differ(env7):
     env, params = env7
-    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))  # one trace for the three runs
+    step = jitted.batch_step(env)  # one trace for the three runs (and the next test)
 
     def run(seed):
-        obs, state = batch_reset(env, params, 8, seed)
-        keys = jax.random.split(jax.random.PRNGKey(seed + 100), 8)
-        return step(keys, state, jnp.tile(jnp.array([0.7, 0.3]), (8, 1)), params)
+        obs, state = batch_reset(env, params, 4, seed)
+        keys = jax.random.split(jax.random.PRNGKey(seed + 100), 4)
+        return step(keys, state, jnp.tile(jnp.array([0.7, 0.3]), (4, 1)), params)
     a, b, c = run(0), run(0), run(1)
     assert tree_allclose(a, b, atol=0)
     assert not np.allclose(a[0], c[0])
 
 
 def test_pool_seed_changes_levels():
-    _, p0 = holonav_jax.make(stage=1, pool_size=2, pool_seed=0)
-    _, p1 = holonav_jax.make(stage=1, pool_size=2, pool_seed=1)
+    _, p0 = holonav_jax.make(stage=1, pool_size=8, pool_seed=0)
+    _, p1 = holonav_jax.make(stage=1, pool_size=8, pool_seed=1)
     assert not np.allclose(p0.pool.levels.start, p1.pool.levels.start)
 
 
@@ -207,7 +210,7 @@ def test_vmap_and_python_loop_agree(env7):
     obs, state = batch_reset(env, params, 4, seed=9)
     keys = jax.random.split(jax.random.PRNGKey(11), 4)
     actions = jnp.array([[0.2, 0.1], [1.0, -2.0], [0.0, 0.0], [0.5, 1.5]])
-    batched = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))(keys, state, actions, params)
+    batched = jitted.batch_step(env)(keys, state, actions, params)
     for i in range(4):
         single = jitted.step(env)(keys[i], jax.tree_util.tree_map(lambda a: a[i], state), actions[i], params)
         assert tree_allclose(single, jax.tree_util.tree_map(lambda a: a[i], batched), atol=1e-5)

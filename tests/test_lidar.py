@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import math
 
 import jax
@@ -12,18 +11,15 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from holonav_jax import lidar
-from tests import oracles
+from tests import jitted, oracles
 from tests.conftest import free_pose, random_grid
 
 RES = 0.1
 TOL = 1e-3  # 1 mm, the bound
 
 
-@functools.lru_cache(maxsize=None)
 def _scan_fn(num_beams: int, max_range: float, with_circles: bool):
-    if with_circles:
-        return jax.jit(lambda g, p, c: lidar.scan(g, RES, p, num_beams, max_range, c))
-    return jax.jit(lambda g, p: lidar.scan(g, RES, p, num_beams, max_range))
+    return jitted.scan(RES, num_beams, max_range, with_circles)
 
 
 def test_matches_oracle_on_random_maps():
@@ -74,7 +70,7 @@ def test_hand_computed_walls():
     grid = np.zeros((20, 20), bool)
     grid[0, :] = grid[-1, :] = grid[:, 0] = grid[:, -1] = True
     pose = np.array([1.05, 1.05, 0.0], np.float32)
-    ranges = np.asarray(lidar.scan(grid, RES, pose, 4, 3.5))
+    ranges = np.asarray(_scan_fn(4, 3.5, False)(grid, pose))
     # beams at 0, 90, 180, 270 degrees: walls at x = 1.9, y = 1.9, x = 0.1, y = 0.1
     np.testing.assert_allclose(ranges, [0.85, 0.85, 0.95, 0.95], atol=1e-5)
 
@@ -94,9 +90,9 @@ def test_nothing_hit_reads_max_range_and_ranges_are_bounded():
 def test_origin_inside_obstacle_reads_zero():
     grid = np.zeros((20, 20), bool)
     grid[10, 10] = True
-    np.testing.assert_allclose(lidar.scan(grid, RES, np.array([1.05, 1.05, 0.0]), 8, 3.5), 0.0)
+    np.testing.assert_allclose(_scan_fn(8, 3.5, False)(grid, np.array([1.05, 1.05, 0.0])), 0.0)
     circles = np.array([[0.5, 0.5, 0.3]], np.float32)
-    ranges = lidar.scan(np.zeros((20, 20), bool), RES, np.array([0.5, 0.6, 0.0]), 8, 3.5, circles)
+    ranges = _scan_fn(8, 3.5, True)(np.zeros((20, 20), bool), np.array([0.5, 0.6, 0.0]), circles)
     np.testing.assert_allclose(ranges, 0.0)
 
 
@@ -105,10 +101,10 @@ def test_beam_order_is_counter_clockwise_from_heading():
     grid = np.zeros((40, 40), bool)
     grid[30, 20] = True  # cell centre (2.05, 3.05): straight "up" from (2.05, 2.05)
     pose = np.array([2.05, 2.05, 0.0], np.float32)
-    ranges = np.asarray(lidar.scan(grid, RES, pose, 4, 3.5))
+    ranges = np.asarray(_scan_fn(4, 3.5, False)(grid, pose))
     assert ranges[1] == pytest.approx(0.95, abs=1e-5)
     assert np.all(ranges[[0, 2, 3]] == 3.5)
-    turned = np.asarray(lidar.scan(grid, RES, np.array([2.05, 2.05, math.pi / 2]), 4, 3.5))
+    turned = np.asarray(_scan_fn(4, 3.5, False)(grid, np.array([2.05, 2.05, math.pi / 2])))
     assert turned[0] == pytest.approx(0.95, abs=1e-5)
 
 

@@ -58,7 +58,7 @@ def test_agent_one_sees_subgoal_and_waypoints_of_the_level_plan(env1):
 
 def test_plan_length_feature_for_agents_three_and_five():
     for agent, index in ((3, 364), (5, 362)):
-        env, params = holonav_jax.make(agent=agent, stage=1, pool_size=2)
+        env, params = holonav_jax.make(agent=agent, stage=1, pool_size=8)
         obs, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
         lid = int(state.level_id)
         path = np.asarray(params.pool.levels.plan[lid])

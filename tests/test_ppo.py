@@ -49,25 +49,35 @@ def test_gae_hand_case():
     np.testing.assert_allclose(adv[:, 0], [1.0 - 0.5, 2.0 + 0.9 * 4.0 - 0.25], rtol=1e-6)
 
 
+class TinyNetwork(NamedTuple):
+    net: Any
+    cfg: NetworkConfig
+    params: Any
+    obs: jax.Array  # [9 steps, 3 environments, 36 beams + 104]
+    forward: Any  # jitted ppo.sequence_forward(net, params, carry, obs, start)
+    apply: Any  # jitted net.apply(params, carry, obs, start)
+
+
 @pytest.fixture(scope="module")
-def network():
+def network() -> TinyNetwork:
+    """A tiny agent-1 network (jitted: run eagerly, each layer and scan step would compile on its own)."""
     cfg = NetworkConfig(scan_groups=(4, 3), scan_channels=(4, 8), scan_features=8, joint_features=8, lstm_size=6,
                         head_size=8)
     env_cfg = EnvConfig().replace(agent=1, num_beams=36)
     net = networks.make_network(cfg, env_cfg)
     obs = jnp.abs(jax.random.normal(jax.random.PRNGKey(0), (9, 3, 36 + 104)))
-    params = net.init(jax.random.PRNGKey(1), networks.initial_carry(cfg, (3,)), obs[0], jnp.zeros(3, bool))
-    return net, cfg, params, obs
+    params = jax.jit(net.init)(jax.random.PRNGKey(1), networks.initial_carry(cfg, (3,)), obs[0], jnp.zeros(3, bool))
+    forward = jax.jit(lambda p, c, o, s: ppo.sequence_forward(net, p, c, o, s))
+    return TinyNetwork(net, cfg, params, obs, forward, jax.jit(net.apply))
 
 
 def test_lstm_carry_is_reset_at_episode_starts(network):
-    net, cfg, params, obs = network
+    net, cfg, params, obs, forward, apply = network
     start = jnp.zeros((9, 3), bool).at[4, 1].set(True)
     carry = jax.tree_util.tree_map(lambda x: x + 0.7, networks.initial_carry(cfg, (3,)))  # a non-zero carry
-    mean, _, value = ppo.sequence_forward(net, params, carry, obs, start)
+    mean, _, value = forward(params, carry, obs, start)
     # Environment 1 from step 4 on must equal a fresh sequence started there from a zero carry.
-    fresh_mean, _, fresh_value = ppo.sequence_forward(net, params, networks.initial_carry(cfg, (3,)), obs[4:],
-                                                      jnp.zeros((5, 3), bool))
+    fresh_mean, _, fresh_value = forward(params, networks.initial_carry(cfg, (3,)), obs[4:], jnp.zeros((5, 3), bool))
     np.testing.assert_allclose(mean[4:, 1], fresh_mean[:, 1], atol=1e-6)
     np.testing.assert_allclose(value[4:, 1], fresh_value[:, 1], atol=1e-6)
     # ... while environment 0 (no reset) still remembers its carry.
@@ -75,7 +85,7 @@ def test_lstm_carry_is_reset_at_episode_starts(network):
     # The step-wise call used while acting agrees with the sequence replay used in the update.
     c = carry
     for t in range(9):
-        c, m, _, v = net.apply(params, c, obs[t], start[t])
+        c, m, _, v = apply(params, c, obs[t], start[t])
         np.testing.assert_allclose(m, mean[t], atol=1e-5)
         np.testing.assert_allclose(v, value[t], atol=1e-5)
 
@@ -83,10 +93,10 @@ def test_lstm_carry_is_reset_at_episode_starts(network):
 def test_loss_at_the_old_policy(network):
     """At the policy that collected the data: ratio 1, KL 0, nothing clipped; the policy loss is
     -mean(normalised advantages) = 0, and the value loss is half the mean squared error."""
-    net, cfg, params, obs = network
+    net, cfg, params, obs, forward, _ = network
     start = jnp.zeros((9, 3), bool)
     carry = networks.initial_carry(cfg, (3,))
-    mean, log_std, value = ppo.sequence_forward(net, params, carry, obs, start)
+    mean, log_std, value = forward(params, carry, obs, start)
     action = mean + 0.3
     batch = ppo.Transition(obs=obs, start=start, action=action,
                            log_prob=networks.gaussian_log_prob(action, mean, log_std),
@@ -94,7 +104,8 @@ def test_loss_at_the_old_policy(network):
     adv = jax.random.normal(jax.random.PRNGKey(3), (9, 3))
     targets = value + 2.0
     hp = ppo.PPOHyper.from_config(PPOConfig())
-    total, parts = ppo.ppo_loss(net, params, carry, batch, adv, targets, PPOConfig(), hp)
+    loss = jax.jit(lambda p, c, b, a, t, h: ppo.ppo_loss(net, p, c, b, a, t, PPOConfig(), h))
+    total, parts = loss(params, carry, batch, adv, targets, hp)
     assert float(parts["approx_kl"]) == pytest.approx(0.0, abs=1e-6)
     assert float(parts["clip_fraction"]) == 0.0
     assert float(parts["policy_loss"]) == pytest.approx(0.0, abs=1e-5)
@@ -120,11 +131,11 @@ class TinyRollout(NamedTuple):
 @pytest.fixture(scope="module")
 def tiny_rollout() -> TinyRollout:
     """A stage-1 env with 7-step episodes, a tiny network and 6 environments, and one compiled rollout of
-    23 steps (the PPO numbers and the sample quota are arguments, so every test shares it)."""
+    23 steps (the PPO numbers and the sample quota are arguments, so every test shares it). The pool has
+    the 8 levels and default laser of the other tests' environments, so its builder comes from the cache."""
     import holonav_jax
 
-    env, env_params = holonav_jax.make(agent=2, stage=1, pool_size=4, num_beams=36,
-                                       episode_steps=ROLLOUT_EPISODE_STEPS)
+    env, env_params = holonav_jax.make(agent=2, stage=1, pool_size=8, episode_steps=ROLLOUT_EPISODE_STEPS)
     net_cfg = NetworkConfig(scan_groups=(4, 3), scan_channels=(4, 8), scan_features=8, joint_features=8,
                             lstm_size=6, head_size=8)
     net = networks.make_network(net_cfg, env.config)
@@ -261,9 +272,9 @@ def test_dense_and_conv_scan_encoders_compute_the_same_function():
     scan = jax.random.uniform(jax.random.PRNGKey(0), (5, 36))
     dense = networks.ScanEncoder((4, 3), (4, 8), 8, "dense")
     conv = networks.ScanEncoder((4, 3), (4, 8), 8, "conv")
-    pc = conv.init(jax.random.PRNGKey(1), scan)
+    pc = jax.jit(conv.init)(jax.random.PRNGKey(1), scan)
     pd = jax.tree_util.tree_map(lambda x: x, pc)
     for i in range(2):  # Conv kernel [k, c_in, c_out] == Dense kernel [k * c_in, c_out] (row-major groups)
         k = pc["params"][f"conv{i}"]["kernel"]
         pd["params"][f"conv{i}"]["kernel"] = k.reshape(-1, k.shape[-1])
-    np.testing.assert_allclose(dense.apply(pd, scan), conv.apply(pc, scan), atol=1e-5)
+    np.testing.assert_allclose(jax.jit(dense.apply)(pd, scan), jax.jit(conv.apply)(pc, scan), atol=1e-5)

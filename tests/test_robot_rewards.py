@@ -132,7 +132,7 @@ def test_environment_clearance_reaches_the_gate_when_gating_is_on(gated):
     """The gate passes only beyond safe_distance + gate_margin (0.695 m), so with gating on the
     environment's exact clearance window must reach that far; without it, the window (and so the
     clearance) stops at the safe distance's window, 0.4 m."""
-    env, params = holonav_jax.make(agent=1, stage=1, pool_size=1, **{"reward.gate_near_obstacles": gated})
+    env, params = holonav_jax.make(agent=1, stage=1, pool_size=8, **{"reward.gate_near_obstacles": gated})
     reach = (env.config.window_cells - 1) * env.config.map.resolution
     gate = env.config.reward.safe_distance + env.config.reward.gate_margin
     distance = np.asarray(params.pool.levels.distance[0])

@@ -24,11 +24,9 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from holonav_jax import cli, trainer
-from holonav_jax import env as env_lib
 from holonav_jax.train_config import TrainConfig
 
 TINY = ["agent=1", "num_envs=16", "ppo.rollout_steps=16", "ppo.num_minibatches=2", "updates_per_chunk=1",
@@ -43,24 +41,21 @@ def main() -> None:
     args = ap.parse_args()
     cfg = dataclasses.replace(cli.parse(TrainConfig, TINY).with_env_resolved(), num_seeds=args.seeds)
     prog = trainer.make_program(cfg)
-    stages, stage = env_lib.stage_table(prog.env.config), jnp.int32(1)
-
-    # The stage table and stage are arguments, not closed-over constants (XLA would constant-fold the
-    # map generation), as in `trainer.make_init`.
     numbers = trainer.init_numbers(prog)
 
-    def init(keys, table, st):
-        def one(key):
-            return trainer.init_seed(prog, key, table, st, numbers)
-        return jax.vmap(one)(keys) if args.init == "vmap" else jax.lax.map(one, keys)
+    def init(keys, pools):
+        def one(seed):
+            return trainer.init_seed(prog, seed[0], seed[1], numbers)
+        return jax.vmap(one)((keys, pools)) if args.init == "vmap" else jax.lax.map(one, (keys, pools))
 
     keys = jax.vmap(jax.random.PRNGKey)(np.arange(args.seeds))
+    pools = trainer.build_pools(prog, keys)  # as `trainer.make_init` does, outside the jitted init
     # Dumps the Python stacks and exits if the init never returns.
     faulthandler.dump_traceback_later(args.timeout, exit=True)
     t = time.time()
-    compiled = jax.jit(init).lower(keys, stages, stage).compile()
+    compiled = jax.jit(init).lower(keys, pools).compile()
     print(f"{args.init}: compiled in {time.time() - t:.1f} s; running...", flush=True)
-    jax.block_until_ready(compiled(keys, stages, stage))
+    jax.block_until_ready(compiled(keys, pools))
     faulthandler.cancel_dump_traceback_later()
     print(f"{args.init}: initialised {args.seeds} seed(s) in {time.time() - t:.1f} s", flush=True)
     sys.exit(0)

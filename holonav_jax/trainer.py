@@ -90,12 +90,30 @@ def init_numbers(prog: Program) -> InitNumbers:
     return InitNumbers(env_params=env_params, hyper=hyper, optimizer=prog.optimizer.init({}).hyperparams)
 
 
-def init_seed(prog: Program, key: jax.Array, stages, stage: jax.Array, numbers: InitNumbers) -> TrainState:
-    """One seed's initial state (all environments, unsharded). Jittable; mapped over seeds by `make_init`. The stage
-    table and stage are arguments, not constants: XLA would otherwise constant-fold map generation."""
-    cfg, env = prog.cfg, prog.env
+def _split_init_key(key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """A seed key's (pool, network, environments, training) keys."""
     k_pool, k_net, k_env, key = jax.random.split(key, 4)
-    pool = env_lib.level_pool.build_pool(k_pool, env.config, stages, stage)
+    return k_pool, k_net, k_env, key
+
+
+def build_pools(prog: Program, keys: jax.Array) -> level_pool.LevelPool:
+    """The initial level pool of every seed (stacked over seeds), of `curriculum.start_stage`.
+
+    Built outside the jitted init by the environment's compiled pool builder (`env.pool_builder`), one
+    seed at a time: that program depends on neither the seed count, nor the devices, nor the training
+    numbers, so runs that differ in those (and the environment's own tests) share it through the XLA
+    cache, where an init holding its own copy of level generation would compile it again."""
+    builder = env_lib.pool_builder(prog.env.config)
+    table, stage = env_lib.stage_table(prog.env.config), jnp.int32(prog.cfg.curriculum.start_stage)
+    pools = [builder(_split_init_key(key)[0], table, stage) for key in keys]
+    return jax.tree_util.tree_map(lambda *seeds: jnp.stack(seeds), *pools)
+
+
+def init_seed(prog: Program, key: jax.Array, pool: level_pool.LevelPool, numbers: InitNumbers) -> TrainState:
+    """One seed's initial state (all environments, unsharded) around its level pool. Jittable; mapped
+    over seeds by `init_program`."""
+    cfg, env = prog.cfg, prog.env
+    _, k_net, k_env, key = _split_init_key(key)
     env_params = numbers.env_params._replace(stage=pool.levels.stage[0], pool=pool)
     rollout = ppo.initial_rollout_state(env, env_params, cfg.network, k_env, jnp.arange(cfg.num_envs))
     params = prog.network.init(k_net, networks.initial_carry(cfg.network, (1,)), rollout.obs[:1], rollout.start[:1])
@@ -209,26 +227,28 @@ def state_shardings(prog: Program, state: TrainState):
 
 
 def init_program(prog: Program):
-    """(jitted init, its arguments after the seed keys): `jitted(keys[S], *arguments)` is the TrainState
-    stacked over seeds, placed with its shardings. The stage table, start stage and the config's numbers
-    are arguments, so configs that differ only in numbers share one compiled init."""
+    """(jitted init, the config's numbers): `jitted(keys[S], pools[S], numbers)` is the TrainState stacked
+    over seeds, placed with its shardings, with `pools` from `build_pools`. The numbers are an argument,
+    so configs that differ only in numbers share one compiled init."""
     # lax.map, not vmap: under vmap the orthogonal initialiser's QR becomes a batched LAPACK call, and on
     # jaxlib 0.10.2's CPU backend two batched QRs running at once can deadlock the intra-op thread pool
     # (each waits in ParallelBatchMap for work queued behind the other; experiments/repro_batched_qr_deadlock.py).
-    def per_seed(keys, table, st, numbers):
-        return jax.lax.map(lambda k: init_seed(prog, k, table, st, numbers), keys)
+    def per_seed(keys, pools, numbers):
+        return jax.lax.map(lambda seed: init_seed(prog, seed[0], seed[1], numbers), (keys, pools))
 
-    arguments = (env_lib.stage_table(prog.env.config), jnp.int32(prog.cfg.curriculum.start_stage), init_numbers(prog))
-    abstract = jax.eval_shape(per_seed, jax.random.split(jax.random.PRNGKey(0), 1), *arguments)
+    numbers = init_numbers(prog)
+    keys = jax.random.split(jax.random.PRNGKey(0), 1)
+    abstract = jax.eval_shape(per_seed, keys, jax.eval_shape(lambda k: build_pools(prog, k), keys), numbers)
     jitted = jax.jit(per_seed, out_shardings=jax.tree_util.tree_map(lambda s: NamedSharding(prog.mesh, s),
                                                                      state_specs(abstract)))
-    return jitted, arguments
+    return jitted, numbers
 
 
 def make_init(prog: Program):
-    """`keys[S] -> TrainState` stacked over seeds (jitted), placed with its shardings."""
-    jitted, arguments = init_program(prog)
-    return lambda keys: jitted(keys, *arguments)
+    """`keys[S] -> TrainState` stacked over seeds, placed with its shardings: `build_pools`, then the
+    jitted init."""
+    jitted, numbers = init_program(prog)
+    return lambda keys: jitted(keys, build_pools(prog, keys), numbers)
 
 
 def make_chunk(prog: Program, example: TrainState):

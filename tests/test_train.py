@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from holonav_jax import cli, train, trainer
+from holonav_jax import env as env_lib
 from holonav_jax.train_config import TrainConfig, validate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -367,15 +368,21 @@ def test_cpu_device_count_splits_the_default_arenas_evenly():
 def test_a_changed_number_reuses_the_compiled_init():
     """The config's numbers are arguments of the jitted init, not constants: the learning rate, PPO and
     curriculum numbers, reward weights and the episode length change its arguments, not its program (so
-    a run with other numbers finds it in the XLA cache)."""
+    a run with other numbers finds it in the XLA cache). The pool builder's program does not change either."""
     def lowered(args):
         cfg = validate(cli.parse(TrainConfig, [*TINY, *args]).with_env_resolved(), jax.device_count())
-        jitted, arguments = trainer.init_program(trainer.make_program(cfg))
-        return jitted.lower(jax.vmap(jax.random.PRNGKey)(np.arange(1)), *arguments).as_text(), arguments[-1]
+        prog = trainer.make_program(cfg)
+        jitted, numbers = trainer.init_program(prog)
+        keys = jax.vmap(jax.random.PRNGKey)(np.arange(1))
+        pools = jax.eval_shape(lambda k: trainer.build_pools(prog, k), keys)
+        builder = env_lib.pool_builder(prog.env.config).lower(
+            keys[0], env_lib.stage_table(prog.env.config), jnp.int32(1)).as_text()
+        return jitted.lower(keys, pools, numbers).as_text(), builder, numbers
 
-    base, numbers = lowered([])
-    other, other_numbers = lowered(["ppo.learning_rate=1e-3", "ppo.clip_epsilon=0.3", "curriculum.min_episodes=7",
-                                    "curriculum.advance_success=0.7", "env.reward.goal=3.0", "env.episode_steps=80"])
+    base, base_builder, numbers = lowered([])
+    other, other_builder, other_numbers = lowered([
+        "ppo.learning_rate=1e-3", "ppo.clip_epsilon=0.3", "curriculum.min_episodes=7", "curriculum.advance_success=0.7",
+        "env.reward.goal=3.0", "env.episode_steps=80"])
     assert float(numbers.optimizer["learning_rate"]) != float(other_numbers.optimizer["learning_rate"])
     assert int(numbers.env_params.max_steps) == 64 and int(other_numbers.env_params.max_steps) == 80
-    assert other == base
+    assert other == base and other_builder == base_builder

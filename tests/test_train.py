@@ -17,13 +17,17 @@ import pytest
 from holonav_jax import cli, train, trainer
 from holonav_jax import env as env_lib
 from holonav_jax.train_config import TrainConfig, validate
+from tests.conftest import tree_equal
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# A tiny run: 16 environments x 16 steps per update, 2 updates per chunk, a small pool.
-TINY = ["agent=1", "num_envs=16", "ppo.rollout_steps=16", "ppo.num_minibatches=2", "updates_per_chunk=2",
-        "env.pool_size=8", "env.episode_steps=64", "curriculum.refresh_levels=1", "curriculum.min_episodes=50",
-        "progress=log"]
+# A tiny run: 2 seeds in one program, 16 environments x 16 steps per update, 2 updates per chunk, a small
+# pool. The in-process tests and the one-device CLI runs share its compiled programs (the XLA cache); the
+# two-device run has one seed, so that it checks the device split and the seed vmap in one comparison.
+TINY = ["agent=1", "num_seeds=2", "num_envs=16", "ppo.rollout_steps=16", "ppo.num_minibatches=2",
+        "updates_per_chunk=2", "env.pool_size=8", "env.episode_steps=64", "curriculum.refresh_levels=1",
+        "curriculum.min_episodes=50", "progress=log"]
+SEEDS = 2
 
 
 @pytest.fixture(autouse=True)
@@ -60,28 +64,36 @@ def tiny_program():
     cfg = validate(cli.parse(TrainConfig, TINY).with_env_resolved(), jax.device_count())
     prog = trainer.make_program(cfg)
     init = trainer.make_init(prog)
-    state = init(jax.vmap(jax.random.PRNGKey)(np.arange(1)))
-    return prog, state, trainer.make_chunk(prog, state)
+    state = init(jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS)))
+    chunk = trainer.make_chunk(prog, state)
+    return prog, state, chunk, chunk(state)
+
+
+def _seed(tree, seed: int):
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[seed], tree)
 
 
 def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_program):
-    prog, state, chunk = tiny_program
+    """Seed 0 succeeds in every episode and switches stage after each update; seed 1, in the same program,
+    trains exactly as it does without seed 0's switches."""
+    prog, state, chunk, (plain, plain_metrics) = tiny_program
     # Forced success: a goal radius larger than the map ends every episode at the goal on its first step.
-    robot = state.env_params.robot._replace(goal_radius=jnp.full_like(state.env_params.robot.goal_radius, 50.0))
+    robot = state.env_params.robot._replace(goal_radius=state.env_params.robot.goal_radius.at[0].set(50.0))
     forced = state._replace(env_params=state.env_params._replace(robot=robot))
     new, metrics = chunk(forced)
     assert np.asarray(metrics["successes"])[0, 0] == np.asarray(metrics["episodes"])[0, 0] >= 50
     np.testing.assert_array_equal(np.asarray(metrics["stage"])[0], [1, 2])
     np.testing.assert_array_equal(np.asarray(metrics["next_stage"])[0], [2, 3])
     assert int(new.env_params.stage[0]) == 3
-    assert np.all(np.asarray(new.env_params.pool.levels.stage) == 3)  # the whole pool was rebuilt
-    assert np.all(np.asarray(new.rollout.start))  # every episode restarted on the new levels
-    assert np.all(np.asarray(new.rollout.env_state.step) == 0)
+    assert np.all(np.asarray(new.env_params.pool.levels.stage)[0] == 3)  # the whole pool was rebuilt
+    assert np.all(np.asarray(new.rollout.start)[0])  # every episode restarted on the new levels
+    assert np.all(np.asarray(new.rollout.env_state.step)[0] == 0)
+    np.testing.assert_array_equal(np.asarray(metrics["next_stage"])[1], [1, 1])
+    assert tree_equal(_seed(new, 1), _seed(plain, 1)) and tree_equal(_seed(metrics, 1), _seed(plain_metrics, 1))
 
 
 def test_without_success_the_stage_stays_and_the_pool_refreshes_round_robin(tiny_program):
-    prog, state, chunk = tiny_program
-    new, metrics = chunk(state)
+    prog, state, chunk, (new, metrics) = tiny_program
     assert np.all(np.asarray(metrics["next_stage"]) == 1)
     refresh = prog.cfg.curriculum.refresh_levels
     assert int(new.env_params.pool.cursor[0]) == 2 * refresh  # two updates
@@ -143,7 +155,8 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
 # ------------------------------------------------------------------------------------------ CLI end to end
 @pytest.fixture(scope="module")
 def cli_runs(tmp_path_factory, compile_cache):
-    """A straight 2-chunk run (the one the stopped-and-resumed and the 2-device runs are compared with)."""
+    """A straight 2-chunk run of 2 seeds (the one the stopped-and-resumed and the 2-device runs are compared
+    with)."""
     root = tmp_path_factory.mktemp("runs")
     straight = run_cli([*TINY, f"runs_dir={root}", "name=straight", "total_steps=1024"], compile_cache)
     return root, {"straight": straight}
@@ -151,11 +164,11 @@ def cli_runs(tmp_path_factory, compile_cache):
 
 @pytest.fixture(scope="module")
 def cli_variants(cli_runs, compile_cache):
-    """Beside the runs of `cli_runs`: the straight run with 2 seeds in one program on 2 devices."""
+    """Beside the runs of `cli_runs`: seed 0 of the straight run alone, on 2 devices."""
     root, procs = cli_runs
-    two = run_cli([*TINY, f"runs_dir={root}", "total_steps=1024", "name=two_devices_two_seeds", "num_seeds=2"],
+    two = run_cli([*TINY, f"runs_dir={root}", "total_steps=1024", "name=two_devices", "num_seeds=1"],
                   compile_cache, devices=2)
-    return root, {**procs, "two_devices_two_seeds": two}
+    return root, {**procs, "two_devices": two}
 
 
 def test_cli_writes_config_metrics_checkpoints(cli_runs):
@@ -164,9 +177,10 @@ def test_cli_writes_config_metrics_checkpoints(cli_runs):
     run = root / "straight"
     assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).num_envs == 16
     rows = read_metrics(run)
-    assert [int(r["update"]) for r in rows] == [1, 2, 3, 4]
-    assert [int(r["env_steps"]) for r in rows] == [256, 512, 768, 1024]
-    assert set(train.METRIC_COLUMNS) == set(rows[0])
+    for seed in range(SEEDS):
+        assert [int(r["update"]) for r in rows if int(r["seed"]) == seed] == [1, 2, 3, 4]
+        assert [int(r["env_steps"]) for r in rows if int(r["seed"]) == seed] == [256, 512, 768, 1024]
+    assert len(rows) == 4 * SEEDS and set(train.METRIC_COLUMNS) == set(rows[0])
     for r in rows:
         assert 0.0 <= float(r["success_rate"] or 0) <= 1.0 and np.isfinite(float(r["loss"]))
     assert (run / "checkpoints" / "4").is_dir()
@@ -181,16 +195,16 @@ def _close(a: dict, b: dict, keys, rtol: float) -> bool:
     return True
 
 
-def test_two_devices_and_two_seeds_give_the_one_device_result(cli_variants):
-    """Seed 0 of a 2-seed run on 2 devices reproduces the 1-seed run on 1 device: the same per-environment
+def test_two_devices_give_the_one_device_result(cli_variants):
+    """Seed 0 alone on 2 devices reproduces seed 0 of the 2-seed run on 1 device: the same per-environment
     random streams and (strided) minibatches however the environments are split, and the seed vmap
     changes only the rounding of batched ops. `grad_norm` checks that the gradients are averaged over
     the devices, not summed (Adam alone would hide a constant factor)."""
     root, procs = cli_variants
-    for name in ("straight", "two_devices_two_seeds"):
+    for name in ("straight", "two_devices"):
         assert procs[name].returncode == 0, procs[name].stderr[-3000:]
-    one = read_metrics(root / "straight")
-    two = [r for r in read_metrics(root / "two_devices_two_seeds") if int(r["seed"]) == 0]
+    one = [r for r in read_metrics(root / "straight") if int(r["seed"]) == 0]
+    two = read_metrics(root / "two_devices")
     for a, b in zip(one, two, strict=True):
         for key in ("update", "episodes", "stage"):
             assert a[key] == b[key]
@@ -199,18 +213,18 @@ def test_two_devices_and_two_seeds_give_the_one_device_result(cli_variants):
                       1e-3), (a, b)
 
 
-def test_seeds_in_one_program_train_independently(cli_variants):
-    """`num_seeds=2` (seeds 0 and 1): seed 1 is a run of its own, with its own metrics, stage history and
-    checkpointed state (seed 0 is the one-seed run: the test above)."""
-    root, procs = cli_variants
-    assert procs["two_devices_two_seeds"].returncode == 0, procs["two_devices_two_seeds"].stderr[-3000:]
-    rows = read_metrics(root / "two_devices_two_seeds")
+def test_seeds_in_one_program_train_independently(cli_runs):
+    """`num_seeds=2` (seeds 0 and 1): seed 1 is a run of its own, with its own metrics and stage history
+    (seed 0 is the one-seed run of the test above; the stop-and-resume test restores both from one
+    checkpoint)."""
+    root, procs = cli_runs
+    assert procs["straight"].returncode == 0, procs["straight"].stderr[-3000:]
+    rows = read_metrics(root / "straight")
     by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in (0, 1)}
     assert [int(r["update"]) for r in by_seed[1]] == [1, 2, 3, 4]
     assert not all(_close(a, b, ("loss", "mean_return"), 1e-4) for a, b in zip(by_seed[0], by_seed[1]))
-    history = (root / "two_devices_two_seeds" / "stage_history.csv").read_text().splitlines()
+    history = (root / "straight" / "stage_history.csv").read_text().splitlines()
     assert history[0].startswith("seed,")
-    assert (root / "two_devices_two_seeds" / "checkpoints" / "4").is_dir()
 
 
 def test_existing_run_folder_is_not_overwritten(cli_runs, capsys):
@@ -299,7 +313,8 @@ def test_sigterm_saves_a_checkpoint_that_resumes_to_the_uninterrupted_result(cli
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"resumed {run} at update {last}" in resumed.stdout
     rows = read_metrics(run)
-    assert [int(r["update"]) for r in rows] == list(range(1, last + 3))
+    for seed in range(SEEDS):
+        assert [int(r["update"]) for r in rows if int(r["seed"]) == seed] == list(range(1, last + 3))
     root, _ = cli_runs
     straight = read_metrics(root / "straight")
     assert _without_timing(rows[:len(straight)]) == _without_timing(straight)
@@ -308,7 +323,7 @@ def test_sigterm_saves_a_checkpoint_that_resumes_to_the_uninterrupted_result(cli
 def test_plots_draw_the_training_figures(cli_variants, tmp_path):
     from holonav_jax import plots
     root, _ = cli_variants
-    assert plots.main([str(root / "straight"), str(root / "two_devices_two_seeds"), "--out", str(tmp_path)]) == 0
+    assert plots.main([str(root / "straight"), str(root / "two_devices"), "--out", str(tmp_path)]) == 0
     for name in ("training_success.png", "training_stage.png", "reward_terms.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert plots.main([str(tmp_path / "missing"), "--out", str(tmp_path)]) == 2

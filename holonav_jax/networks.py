@@ -90,9 +90,9 @@ class ActorCritic(nn.Module):
         self.joint = nn.Dense(c.joint_features)
         self.lstm = nn.OptimizedLSTMCell(c.lstm_size)
         self.actor_hidden = nn.Dense(c.head_size)
-        self.actor_mean = nn.Dense(self.action_dim, kernel_init=nn.initializers.orthogonal(0.01))
+        self.actor_mean = nn.Dense(self.action_dim, kernel_init=nn.initializers.orthogonal(c.actor_init_scale))
         self.critic_hidden = nn.Dense(c.head_size)
-        self.critic_out = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0))
+        self.critic_out = nn.Dense(1, kernel_init=nn.initializers.orthogonal(c.critic_init_scale))
         self.log_std = self.param("log_std", nn.initializers.constant(c.initial_log_std), (self.action_dim,))
 
     def encode(self, obs: jax.Array) -> jax.Array:

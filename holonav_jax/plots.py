@@ -72,6 +72,13 @@ def stage_curve(cols: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([[0.0], cols["env_steps"]]), np.concatenate([stage[:1], stage])
 
 
+def stage_switches(cols: dict[str, np.ndarray]) -> list[tuple[float, int]]:
+    """(env steps, new stage) of every curriculum switch: at the end of the last update of the old stage,
+    i.e. `env_steps[i-1]` for the first row `i` of the new stage (as in stage_history.csv)."""
+    stage, steps = cols["stage"], cols["env_steps"]
+    return [(float(steps[i - 1]), int(stage[i])) for i in np.nonzero(np.diff(stage) != 0)[0] + 1]
+
+
 SEED_STYLES = ["-", "--", "-.", (0, (1, 1))]
 STAGE_LINE_SPREAD = 0.36  # total vertical spread of the stage lines (in stages), so equal stages stay visible
 
@@ -106,10 +113,9 @@ def plot_success(runs: dict[str, dict], out: Path, window: int, styles: dict | N
             steps = cols["env_steps"]
             name = label if len(seeds) == 1 else f"{label} seed {seed}"
             ax.plot(steps, smoothed_success(cols, window), color=color, ls=style, label=name, lw=1.4)
-            switches = np.nonzero(np.diff(cols["stage"]) != 0)[0] + 1
-            for i in switches:
-                ax.axvline(steps[i], color=color, lw=0.6, ls=":", alpha=0.7)
-                ax.annotate(f"{int(cols['stage'][i])}", (steps[i], 1.01), color=color, fontsize=8, ha="center",
+            for at, stage in stage_switches(cols):
+                ax.axvline(at, color=color, lw=0.6, ls=":", alpha=0.7)
+                ax.annotate(f"{stage}", (at, 1.01), color=color, fontsize=8, ha="center",
                             xycoords=("data", "axes fraction"))
     ax.set_xlabel("environment steps")
     ax.set_ylabel(f"success rate ({window}-update window)")

@@ -8,10 +8,10 @@ axis that gradients and statistics are averaged over; `train.py` adds the seed `
   (`start` flags). A truncated episode (time limit) is bootstrapped: gamma * V(final observation) is
   added to its last reward, V evaluated with the carry of that step.
 - GAE(gamma, lambda) over the rollout, cut at episode ends.
-- Update: `epochs` passes; each shuffles the environments and splits them into `num_minibatches`
-  minibatches of whole T-step sequences, replayed through the LSTM from the carry the rollout started
-  with (so the LSTM sees exactly what it saw when acting); clipped surrogate + value + entropy terms,
-  global-norm gradient clipping, Adam.
+- Update: `epochs` passes over `num_minibatches` fixed, strided sets of environments (j, j + M, ...),
+  in a fresh random order each epoch, of whole T-step sequences, replayed through the LSTM from the
+  carry the rollout started with (so the LSTM sees exactly what it saw when acting); clipped surrogate
+  + value + entropy terms, global-norm gradient clipping, Adam.
 """
 
 from __future__ import annotations
@@ -190,16 +190,19 @@ def ppo_loss(network: ActorCritic, net_params: Any, carry: LSTMCarry, batch: Tra
 
 
 def make_optimizer(cfg: PPOConfig, num_updates: int) -> optax.GradientTransformation:
-    """Adam after global-norm clipping; the learning rate decays linearly to 0 when annealing. Learning
-    rate and clipping norm live in the optimizer state (`optax.inject_hyperparams`), not in the program."""
+    """Adam after global-norm clipping. The clipping norm, Adam's epsilon and a constant learning rate
+    live in the optimizer state (`optax.inject_hyperparams`), not in the program, so changing them does
+    not recompile. With `anneal_learning_rate` the learning rate is instead a linear decay to 0 over
+    `num_updates` x epochs x minibatches optimizer steps, computed in the program from the step count
+    (the stored `learning_rate` is then overwritten each step)."""
     steps_per_update = cfg.epochs * cfg.num_minibatches
     lr = (optax.linear_schedule(cfg.learning_rate, 0.0, num_updates * steps_per_update)
           if cfg.anneal_learning_rate else cfg.learning_rate)
 
-    def chain(learning_rate, max_grad_norm):
-        return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.adam(learning_rate, eps=1e-5))
+    def chain(learning_rate, max_grad_norm, adam_eps):
+        return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.adam(learning_rate, eps=adam_eps))
 
-    return optax.inject_hyperparams(chain)(learning_rate=lr, max_grad_norm=cfg.max_grad_norm)
+    return optax.inject_hyperparams(chain)(learning_rate=lr, max_grad_norm=cfg.max_grad_norm, adam_eps=cfg.adam_eps)
 
 
 def _per_device(tree: Any, axis_name: str) -> Any:

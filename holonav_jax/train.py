@@ -10,7 +10,13 @@ updates per call; this host loop around it writes the run folder:
     runs/<name>/checkpoints/<update> orbax checkpoints (every `checkpoint_every` chunks, on Ctrl-C, at the end)
 
 `resume=runs/<name>` continues from the latest checkpoint (only `total_steps` and `progress` may be
-given with it). `--help` lists every key with its default. Bad input exits with status 2 and names the key.
+given with it; a new `total_steps` is written to the run's config.yaml). `--help` lists every key with its
+default. Bad input exits with status 2 and names the key.
+
+Multi-host: with `JAX_COORDINATOR_ADDRESS` set, `jax.distributed.initialize` runs first (the process
+count and index from `JAX_NUM_PROCESSES` / `JAX_PROCESS_ID`, or from a cluster JAX detects, e.g.
+SLURM). Every process trains its share of the environments and saves checkpoints (orbax); only process
+0 writes the run folder's other files. The run folder must be on a file system all hosts share.
 """
 
 from __future__ import annotations
@@ -70,10 +76,14 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
             cfg = cli.from_yaml(TrainConfig, (run_dir / CONFIG_FILE).read_text())
         except Exception as err:  # noqa: BLE001 - any parse failure means the same thing here
             raise UsageError(f"resume: cannot read {run_dir / CONFIG_FILE}: {err}") from None
+        saved = cfg
         overrides = {k: v for k, v in pairs.items() if k != "resume"}
         cfg = cli.parse(TrainConfig, [f"{k}={v}" for k, v in overrides.items()],
                         defaults=_flatten(cfg))
         cfg = dataclasses.replace(cfg, resume=str(run_dir))
+        if cfg.total_steps != saved.total_steps and cfg.ppo.anneal_learning_rate:
+            raise UsageError("total_steps: cannot change when resuming a run with ppo.anneal_learning_rate "
+                             f"(its learning-rate schedule spans the original {saved.total_steps:,} steps)")
     else:
         preset = pairs.get("preset", TrainConfig.preset)
         if preset not in PRESETS:
@@ -173,12 +183,30 @@ def stage_rows(cfg: TrainConfig, metrics: dict[str, Any], first_update: int) -> 
     return rows
 
 
-class Progress:
-    """A tqdm bar on a terminal (or `progress=bar`), one log line per chunk otherwise."""
+class NoLog:
+    """Stands in for a `CsvLog` on the processes that do not write the run folder (multi-host)."""
 
-    def __init__(self, cfg: TrainConfig, done_steps: int, total_steps: int):
+    def append(self, rows: list[dict[str, Any]]) -> None:
+        pass
+
+
+def _record_total_steps(run_dir: Path, total_steps: int) -> None:
+    """A resume's new `total_steps` into the run's config.yaml (atomically), so the next plain resume
+    trains to it too."""
+    path = run_dir / CONFIG_FILE
+    saved = cli.from_yaml(TrainConfig, path.read_text())
+    if saved.total_steps != total_steps:
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(cli.to_yaml(dataclasses.replace(saved, total_steps=total_steps)))
+        tmp.replace(path)
+
+
+class Progress:
+    """A tqdm bar on a terminal (or `progress=bar`), one log line per chunk otherwise; nothing if `quiet`."""
+
+    def __init__(self, cfg: TrainConfig, done_steps: int, total_steps: int, quiet: bool = False):
         use_bar = cfg.progress == "bar" or (cfg.progress == "auto" and sys.stderr.isatty())
-        self.bar = None
+        self.bar, self.quiet = None, quiet
         if use_bar:
             from tqdm import tqdm
             self.bar = tqdm(total=total_steps, initial=done_steps, unit="step", unit_scale=True, dynamic_ncols=True)
@@ -186,6 +214,8 @@ class Progress:
 
     def update(self, steps: int, done: int, rows: list[dict], steps_per_s: float) -> None:
         """`steps`, `done`: env steps per seed (this chunk, so far); `steps_per_s`: of all seeds together."""
+        if self.quiet:
+            return
         stage = rows[-1]["stage"]  # (the last seed's, when there are several)
         episodes = sum(r["episodes"] for r in rows)
         success = sum(r["success_rate"] * r["episodes"] for r in rows if r["episodes"]) / max(episodes, 1)
@@ -240,8 +270,9 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
     """Train into `run_dir`; the exit status: 0 done, 1 non-finite, 2 unusable resume, 130 stopped by a signal.
 
     The stop signals are caught from the start, so a run stopped while it builds its pools or compiles
-    still stops cleanly, and it saves a checkpoint (of update 0 if need be): every run folder the loop
-    got to stays resumable."""
+    still stops cleanly, and it saves a checkpoint (of update 0 if need be): a stopped run stays
+    resumable. A run whose loss or parameters turn non-finite saves nothing more (resumed from its last
+    good state, the same numbers would diverge the same way)."""
     with stop_signals() as stop:
         try:
             return _run(cfg, run_dir, resuming, stop)
@@ -258,6 +289,7 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
 
     from holonav_jax import checkpoint, trainer
 
+    primary = jax.process_index() == 0  # writes the run folder's files (every process saves checkpoints)
     prog = trainer.make_program(cfg)
     init = trainer.make_init(prog)
     seed_keys = jax.vmap(jax.random.PRNGKey)(np.arange(cfg.seed, cfg.seed + cfg.num_seeds))
@@ -274,18 +306,22 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
             print(f"error: resume: {err}{hint}", file=sys.stderr)
             return 2
         done_updates = int(np.asarray(state.update).max())
+        if primary:
+            _record_total_steps(run_dir, cfg.total_steps)
         print(f"[train] resumed {run_dir} at update {done_updates}", flush=True)
     else:
-        run_dir.mkdir(parents=True)
-        (run_dir / CONFIG_FILE).write_text(cli.to_yaml(cfg))
+        if primary:
+            run_dir.mkdir(parents=True)
+            (run_dir / CONFIG_FILE).write_text(cli.to_yaml(cfg))
         print(f"[train] {run_dir}: agent {cfg.agent}, {cfg.num_seeds} seed(s) x {cfg.num_envs} environments on "
               f"{jax.device_count()} {jax.devices()[0].platform} device(s); building level pools...", flush=True)
         state = None  # a second signal while init runs leaves nothing to save
         state = init(seed_keys)
         done_updates = 0
-    metrics_log = CsvLog(run_dir / METRICS_FILE, METRIC_COLUMNS, done_updates if resuming else None)
-    stages_log = CsvLog(run_dir / STAGES_FILE, ["seed", "update", "env_steps", "from_stage", "to_stage"],
-                        done_updates if resuming else None)
+    keep_until = done_updates if resuming else None
+    metrics_log = CsvLog(run_dir / METRICS_FILE, METRIC_COLUMNS, keep_until) if primary else NoLog()
+    stages_log = (CsvLog(run_dir / STAGES_FILE, ["seed", "update", "env_steps", "from_stage", "to_stage"],
+                         keep_until) if primary else NoLog())
 
     progress = None
     unsaved, status, warned_invalid = not resuming, 0, False
@@ -295,7 +331,8 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
         print(f"[train] compiled the training chunk ({cfg.updates_per_chunk} updates) in "
               f"{time.perf_counter() - t0:.1f} s", flush=True)
         steps_per_chunk = cfg.updates_per_chunk * cfg.steps_per_update
-        progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update)
+        progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update,
+                            quiet=not primary)
         chunks_since_save = 0
         while done_updates < cfg.num_updates:
             if stop.signal_name:
@@ -306,9 +343,12 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
             elapsed = time.perf_counter() - t0
             if not np.all(metrics["finite"]):
                 bad = done_updates + 1 + int(np.argmin(np.all(metrics["finite"], axis=0)))
-                print(f"error: non-finite loss or parameters at update {bad}; stopped. The last good checkpoint "
-                      f"in {run_dir / CHECKPOINT_DIR} is intact (lower ppo.learning_rate?)", file=sys.stderr)
-                state = None  # never saved
+                last = store.latest_step()
+                kept = ("no checkpoint was saved before it" if last is None
+                        else f"the last checkpoint (update {last}) in {run_dir / CHECKPOINT_DIR} is intact")
+                print(f"error: non-finite loss or parameters at update {bad}; stopped, saving nothing more: {kept}. "
+                      "Start a new run with other numbers (a lower ppo.learning_rate?)", file=sys.stderr)
+                state = None  # not saved: resumed, it would diverge again
                 return 1
             if np.any(metrics["invalid_levels"]) and not warned_invalid:
                 print(f"warning: {int(np.max(metrics['invalid_levels']))} pool levels have no start reaching "
@@ -372,13 +412,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     import jax
 
     if os.environ.get("JAX_COORDINATOR_ADDRESS"):  # multi-host: one process per host
-        jax.distributed.initialize()
+        jax.distributed.initialize(num_processes=_env_int("JAX_NUM_PROCESSES"), process_id=_env_int("JAX_PROCESS_ID"))
     try:
         cfg, run_dir, resuming = resolve(argv, jax.device_count())
     except UsageError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if jax.process_count() > 1:
+        # Every process has checked the run folder before process 0 creates it (else a slower one would
+        # find it existing and stop, leaving the others waiting in the first collective).
+        from jax.experimental import multihost_utils
+        multihost_utils.sync_global_devices("holonav_jax.train: configuration resolved")
     return run(cfg, run_dir, resuming)
+
+
+def _env_int(name: str) -> int | None:
+    value = os.environ.get(name)
+    return int(value) if value else None
 
 
 if __name__ == "__main__":

@@ -29,6 +29,10 @@ class NetworkConfig:
     lstm_size: int = 64
     head_size: int = 64  # hidden layer of the actor and of the critic head
     initial_log_std: float = -0.5  # of the Gaussian in normalised action units
+    # Orthogonal-initialisation gains of the output layers (the usual PPO choice): a near-zero actor mean
+    # starts every action near the middle of its range; the critic starts at the scale of the returns.
+    actor_init_scale: float = 0.01
+    critic_init_scale: float = 1.0
     distance_scale: float = 10.0  # m: rho and plan length are divided by this before the network
 
 
@@ -38,7 +42,10 @@ class PPOConfig:
     gamma: float = 0.99  # arena
     gae_lambda: float = 0.95  # arena
     learning_rate: float = 3e-4  # arena
-    anneal_learning_rate: bool = False  # linear decay to 0 over total_steps
+    # Linear decay to 0 over the run's optimizer steps (num_updates x epochs x num_minibatches); the
+    # schedule is part of the compiled program, so total_steps cannot change on resume while it is on.
+    anneal_learning_rate: bool = False
+    adam_eps: float = 1e-5  # Adam's epsilon (the common PPO choice; optax's default is 1e-8)
     clip_epsilon: float = 0.22  # arena
     entropy_coef: float = 0.005  # arena
     value_coef: float = 0.22  # arena
@@ -156,6 +163,8 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("ppo.reward_scale", f"must be > 0, got {p.reward_scale}")
     if not 0 < p.clip_epsilon < 1:
         _fail("ppo.clip_epsilon", f"must be in (0, 1) (a probability-ratio band), got {p.clip_epsilon}")
+    if not p.adam_eps > 0:
+        _fail("ppo.adam_eps", f"must be > 0, got {p.adam_eps}")
     if not p.max_grad_norm > 0:
         _fail("ppo.max_grad_norm", f"must be > 0, got {p.max_grad_norm}")
     for name in ("entropy_coef", "value_coef"):
@@ -165,6 +174,9 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("network.distance_scale", f"must be > 0 m, got {n.distance_scale}")
     if len(n.scan_groups) != len(n.scan_channels) or not n.scan_groups:
         _fail("network.scan_groups", "needs one entry per entry of network.scan_channels")
+    for name in ("scan_groups", "scan_channels"):
+        if min(getattr(n, name)) < 1:
+            _fail(f"network.{name}", f"every entry must be >= 1, got {list(getattr(n, name))}")
     beams = cfg.env.laser.num_beams
     if beams % math.prod(n.scan_groups):
         _fail("network.scan_groups",
@@ -176,8 +188,11 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
             _fail(f"network.{name}", f"must be >= 1, got {getattr(n, name)}")
     if not 1 <= c.start_stage <= NUM_STAGES:
         _fail("curriculum.start_stage", f"must be in 1..{NUM_STAGES}, got {c.start_stage}")
-    if not 0 < c.advance_success <= 1 or not 0 <= c.step_back_success < c.advance_success:
-        _fail("curriculum.advance_success", "need 0 <= step_back_success < advance_success <= 1")
+    if not 0 < c.advance_success <= 1:
+        _fail("curriculum.advance_success", f"must be in (0, 1], got {c.advance_success}")
+    if c.step_back and not 0 <= c.step_back_success < c.advance_success:  # unused while step_back is off
+        _fail("curriculum.step_back_success", "with curriculum.step_back on, need 0 <= step_back_success < "
+              f"advance_success, got {c.step_back_success} and {c.advance_success}")
     if not 1 <= c.min_episodes <= 2**30:  # counted in int32 inside the program
         _fail("curriculum.min_episodes", f"must be in 1..2**30, got {c.min_episodes}")
     if not 0 <= c.refresh_levels < cfg.env.pool_size:

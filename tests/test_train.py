@@ -109,6 +109,21 @@ def test_without_success_the_stage_stays_and_the_pool_refreshes_round_robin(tiny
     assert not reserved & set(np.asarray(new.rollout.env_state.level_id[0])[started].tolist())
 
 
+def test_step_back_threshold_is_checked_only_when_step_back_is_on():
+    lenient = ["curriculum.advance_success=0.5"]  # below the default step_back_success (0.6), which is unused
+    validate(cli.parse(TrainConfig, lenient).with_env_resolved())
+    with pytest.raises(ValueError, match="curriculum.step_back_success"):
+        validate(cli.parse(TrainConfig, [*lenient, "curriculum.step_back=true"]).with_env_resolved())
+
+
+def test_resume_cannot_change_the_length_of_an_annealed_run(tmp_path):
+    cfg = cli.parse(TrainConfig, ["ppo.anneal_learning_rate=true", "total_steps=4096"]).with_env_resolved()
+    (tmp_path / train.CONFIG_FILE).write_text(cli.to_yaml(cfg))
+    with pytest.raises(cli.UsageError, match="total_steps"):
+        train.resolve([f"resume={tmp_path}", "total_steps=8192"], 1)
+    assert train.resolve([f"resume={tmp_path}", "total_steps=4096"], 1)[0].total_steps == 4096
+
+
 def test_pool_reserve_must_fit_the_pool():
     with pytest.raises(ValueError, match="curriculum.refresh_levels"):
         validate(cli.parse(TrainConfig, ["curriculum.refresh_levels=4", "env.pool_size=16"]).with_env_resolved())
@@ -131,6 +146,10 @@ def test_pool_reserve_must_fit_the_pool():
     (["env.robot.radius=0"], "env.robot.radius"),
     (["env.plan.subgoal_lookahead=5"], "env.plan.subgoal_lookahead"),
     (["env.reward.follow_plan_heading_points=-1"], "env.reward.follow_plan_heading_points"),
+    (["network.scan_groups=[0,3]", "network.scan_channels=[16,32]"], "network.scan_groups"),
+    (["network.scan_channels=[0,32]"], "network.scan_channels"),
+    (["ppo.adam_eps=0"], "ppo.adam_eps"),
+    (["curriculum.step_back=true", "curriculum.step_back_success=0.9"], "curriculum.step_back_success"),
 ])
 def test_bad_cli_input_exits_2_naming_the_key(args, key, tmp_path, capsys):
     assert train.main([*args, f"runs_dir={tmp_path}"]) == 2
@@ -256,7 +275,7 @@ def test_non_finite_training_stops_without_saving(tmp_path, capsys):
     status = train.main([*TINY, f"runs_dir={tmp_path}", "name=nan", "total_steps=512", "ppo.learning_rate=1e30"])
     err = capsys.readouterr().err
     assert status == 1, err[-2000:]
-    assert "non-finite" in err
+    assert "non-finite" in err and "no checkpoint was saved before it" in err
     assert not list((tmp_path / "nan" / "checkpoints").glob("[0-9]*"))
 
 
@@ -312,6 +331,8 @@ def test_sigterm_saves_a_checkpoint_that_resumes_to_the_uninterrupted_result(cli
     resumed = run_cli([f"resume={run}", f"total_steps={(last + 2) * 256}"], compile_cache)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"resumed {run} at update {last}" in resumed.stdout
+    # The new length is the run's own now: a plain resume finds it done.
+    assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).total_steps == (last + 2) * 256
     rows = read_metrics(run)
     for seed in range(SEEDS):
         assert [int(r["update"]) for r in rows if int(r["seed"]) == seed] == list(range(1, last + 3))
@@ -351,6 +372,7 @@ def test_stage_curve_starts_each_stage_where_the_summary_table_says():
     np.testing.assert_array_equal(y, [1, 1, 1, 2, 2])
     # steps-pre: y[i] holds on (x[i-1], x[i]]; the first interval in stage 2 starts at 200, as in the table
     assert x[np.nonzero(y == 2)[0][0] - 1] == 200
+    assert plots.stage_switches(cols) == [(200.0, 2)]  # where the success figure marks the switch
 
 
 def test_line_styles_give_one_colour_per_group_and_a_style_per_seed():
@@ -396,8 +418,8 @@ def test_a_changed_number_reuses_the_compiled_init():
 
     base, base_builder, numbers = lowered([])
     other, other_builder, other_numbers = lowered([
-        "ppo.learning_rate=1e-3", "ppo.clip_epsilon=0.3", "curriculum.min_episodes=7", "curriculum.advance_success=0.7",
-        "env.reward.goal=3.0", "env.episode_steps=80"])
+        "ppo.learning_rate=1e-3", "ppo.clip_epsilon=0.3", "ppo.adam_eps=1e-6", "curriculum.min_episodes=7",
+        "curriculum.advance_success=0.7", "env.reward.goal=3.0", "env.episode_steps=80"])
     assert float(numbers.optimizer["learning_rate"]) != float(other_numbers.optimizer["learning_rate"])
     assert int(numbers.env_params.max_steps) == 64 and int(other_numbers.env_params.max_steps) == 80
     assert other == base and other_builder == base_builder

@@ -34,11 +34,19 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     rows: list[dict] = []
+    seen: dict[str, Path] = {}  # planner label -> the folder it came from
     for folder in args.folders:
         if not (folder / "results.csv").is_file():
             print(f"error: {folder} has no results.csv", file=sys.stderr)
             return 2
-        rows += read_rows(folder)
+        folder_rows = read_rows(folder)
+        for planner in dict.fromkeys(r["planner"] for r in folder_rows):
+            if planner in seen:
+                print(f"error: planner {planner!r} is in both {seen[planner]} and {folder}: its rows could not "
+                      "be told apart (rename a run folder and evaluate it again)", file=sys.stderr)
+                return 2
+            seen[planner] = folder
+        rows += folder_rows
     planners = list(dict.fromkeys(r["planner"] for r in rows))
     scenario_names = [s for s in evaluate.scenarios_lib.SCENARIOS if any(r["scenario"] == s for r in rows)]
     counts = {(r["planner"], r["scenario"]): r["episodes"] for r in rows if r["metric"] == "success"}

@@ -12,7 +12,9 @@ the per-planner intervals of `results.md` carry in full.
   test on the discordant episodes (one planner succeeds, the other does not).
 - every other metric: the mean of the per-episode differences A - B with a 95 % normal interval and a
   two-sided p-value. Episodes count only where both values are defined, and by default only where
-  both planners succeeded (`--all-episodes` drops that condition), since a collision ends a path early.
+  both planners succeeded (`--all-episodes` drops that condition): an episode that fails drives on
+  until the time limit (in evaluation a collision stops the robot's move but not the episode), so its
+  path length, time and smoothness measure something else.
 
 Prints one markdown table. A p-value is per comparison: with many comparisons, expect some small ones
 by chance.

@@ -4,7 +4,7 @@
 #   bash experiments/sweep_agents.sh total_steps=30000000 seed=0
 #   AGENTS="1 2" bash experiments/sweep_agents.sh total_steps=2000000
 #
-# Each agent gets its own run folder runs/agent<N>_seed<S> (or name=<prefix> -> <prefix>_agent<N>).
+# Each agent gets its own run folder runs/agent<N>_seed<S> (or name=<prefix> -> <prefix>_agent<N>_seed<S>).
 # A failing agent stops the sweep (set -e); rerunning skips agents whose run folder exists, so an
 # interrupted sweep continues where it stopped (resume those with resume=runs/<name> by hand).
 set -euo pipefail

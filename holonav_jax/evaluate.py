@@ -111,9 +111,17 @@ def _seed_index(name: str, cfg) -> int:
     return seed - cfg.seed
 
 
-def check_planner(name: str) -> None:
+def _run_label(run: Path, cfg, seed_index: int) -> str:
+    """A trained run's name in the tables and figures: its agent, folder name and (of several) seed."""
+    label = run.name if cfg.num_seeds == 1 else f"{run.name}, seed {cfg.seed + seed_index}"
+    return f"agent {cfg.agent} ({label})"
+
+
+def check_planner(name: str) -> str:
+    """The label of planner `name` in the tables and figures, without loading it; UsageError if it
+    cannot be evaluated."""
     if name in CLASSIC:
-        return
+        return LABELS[name]
     run, _ = split_run_seed(name)
     if not (run / "config.yaml").is_file():
         raise UsageError(f"planners: {name!r} is neither a classic planner ({', '.join(CLASSIC)}) nor a run "
@@ -122,7 +130,8 @@ def check_planner(name: str) -> None:
         raise UsageError(f"planners: run folder {name!r} has no checkpoints")
     from holonav_jax.train_config import TrainConfig
 
-    _seed_index(name, cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()))
+    cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    return _run_label(run, cfg, _seed_index(name, cfg))
 
 
 def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
@@ -173,13 +182,13 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
         carry, mean, _, _ = network.apply(ctx, carry, obs, start)
         return networks.to_command(mean, low, high), (carry, jnp.zeros_like(start))
 
-    label = run.name if cfg.num_seeds == 1 else f"{run.name}, seed {cfg.seed + seed_index}"
-    return Policy(f"agent {cfg.agent} ({label})", cfg.agent, lambda env, params: net_params, init, act)
+    return Policy(_run_label(run, cfg, seed_index), cfg.agent, lambda env, params: net_params, init, act)
 
 
 # ------------------------------------------------------------------------------------------ episodes
 class Record(NamedTuple):
-    """Per step (leading axes [T, E]) of every episode, after the step."""
+    """Per step (leading axes [T, E]) of every episode, after the step (the clearance: the environment's
+    `info["clearance"]`, at the pose the step attempted, and capped at 0.4 m for static obstacles)."""
 
     position: Any  # f32[T, E, 2]
     speed: Any  # f32[T, E] executed linear velocity
@@ -488,8 +497,12 @@ def parse(argv: Sequence[str]) -> EvalConfig:
     names = [p.strip() for p in cfg.planners.split(",") if p.strip()]
     if not names:
         raise UsageError("planners: empty list")
-    for name in names:
-        check_planner(name)
+    labels = [check_planner(name) for name in names]
+    for label in labels:
+        if labels.count(label) > 1:  # their rows in results.csv and the tables could not be told apart
+            same = " and ".join(repr(n) for n, other in zip(names, labels) if other == label)
+            raise UsageError(f"planners: {same} would share the label {label!r} in the tables and figures (a run "
+                             "is labelled by its folder name): list each planner once, or rename a run folder")
     try:
         scenarios_lib.resolve(cfg.scenarios)
     except ValueError as err:

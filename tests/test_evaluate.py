@@ -153,6 +153,28 @@ def test_a_seed_the_run_did_not_train_exits_2(suffix, message, capsys, tmp_path)
     assert not (tmp_path / "x").exists()
 
 
+def test_planners_that_would_share_a_label_exit_2(capsys, tmp_path):
+    """Runs are labelled by their folder name, so two runs named alike (or a planner listed twice) would
+    mix their rows in the tables: refused before anything runs."""
+    runs = []
+    for parent in ("paper", "quick"):
+        run = tmp_path / parent / "agent1_seed0"
+        (run / "checkpoints").mkdir(parents=True)
+        (run / "config.yaml").write_text(cli.to_yaml(TrainConfig()))
+        runs.append(str(run))
+    assert evaluate.check_planner(runs[0]) == "agent 1 (agent1_seed0)"
+    for planners in (",".join(runs), "dwa,mppi,dwa"):
+        assert evaluate.main([f"planners={planners}", f"out={tmp_path / 'x'}"]) == 2
+        assert "share the label" in capsys.readouterr().err
+        assert not (tmp_path / "x").exists()
+
+
+def test_merge_refuses_a_planner_in_two_folders(cli_out, tmp_path, capsys):
+    out, _ = cli_out
+    assert merge_eval.main([str(out), str(out), "--out", str(tmp_path / "merged")]) == 2
+    assert "DWA" in capsys.readouterr().err and not (tmp_path / "merged").exists()
+
+
 def test_bar_charts_accept_intervals_that_round_past_the_mean(tmp_path):
     rows = [{"planner": "p", "scenario": "obs5", "metric": m, "mean": 1.0, "ci_low": 0.7, "ci_high": 1.0 - 1e-7,
              "episodes": 10} for m in evaluate.METRICS]

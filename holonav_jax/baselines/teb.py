@@ -63,7 +63,9 @@ class TEBConfig:
     # (footprint) from a wall, and a larger margin keeps the band from ever reaching them.
     min_obstacle_dist: float = 0.15
     inflation_dist: float = 0.6  # m, TEB default
-    penalty_epsilon: float = 0.05  # TEB default
+    # Chosen (TEB's default is 0.1): with v_back 0.1 m/s, TEB itself warns when penalty_epsilon >= the
+    # backward speed limit, and a smaller margin lets the band use more of the speed limits.
+    penalty_epsilon: float = 0.05
     weight_optimaltime: float = 1.0
     weight_kinematics_nh: float = 1000.0
     weight_kinematics_forward_drive: float = 1000.0  # TEB docs: ~1000 forbids reversing (our robot cannot; TEB 1)

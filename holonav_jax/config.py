@@ -60,13 +60,16 @@ class MapConfig:
     door_width: float = 1.0  # m, indoor doors, chosen (> 2 * robot radius with margin)
     max_walls: int = 3  # indoor: at most this many vertical and this many horizontal walls, static
     wall_jitter: float = 0.2  # indoor walls sit at even spacing +- this fraction of it, chosen
-    room_min: float = 3.0  # m, smallest room side in indoor maps, chosen
+    room_min: float = 3.0  # m, chosen: walls per direction are capped so that their even spacing is >= this
+    mixed_room_fraction: float = 0.5  # share of a mixed map's side (in x) given to rooms, the rest open, chosen
     spawn_margin: float = 0.15  # m of extra clearance for the robot's start and the goal, chosen
     start_jitter: float = 0.45  # cells: the start is offset from its cell centre by up to this per axis
     num_spawn_points: int = 64  # free points per level where the crowd spawns and takes targets, static
     spawn_clearance: float = 0.5  # m, clearance of those points (> largest crowd radius), chosen
     max_generation_attempts: int = 16  # re-draws of a level whose start and goal cannot be joined
-    num_clusters: int = 4  # obstacle clusters when a stage's cluster_spread > 0, static
+    # Obstacle clusters when a stage's cluster_spread > 0, static; known and unknown obstacles each get
+    # their own centres (up to 2 x num_clusters groups on a map).
+    num_clusters: int = 4
     cluster_margin: float = 0.2  # cluster centres are drawn in [margin, 1 - margin] x the map side
 
 
@@ -302,6 +305,8 @@ def _validate(cfg: EnvConfig) -> None:
     for name in ("wall_jitter", "start_jitter", "cluster_margin"):
         if not 0 <= getattr(m, name) < 0.5:
             _fail(f"map.{name}", f"must be in [0, 0.5), got {getattr(m, name)}")
+    if not 0 < m.mixed_room_fraction <= 1:
+        _fail("map.mixed_room_fraction", f"must be in (0, 1], got {m.mixed_room_fraction}")
     if not 0 < m.obstacle_radius_min <= m.obstacle_radius_max:
         _fail("map.obstacle_radius_min", "need 0 < obstacle_radius_min <= obstacle_radius_max, got "
               f"{m.obstacle_radius_min}, {m.obstacle_radius_max}")

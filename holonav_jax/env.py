@@ -356,7 +356,10 @@ class NavEnv:
             "episode_length": step,
             "laser_iterations": laser_iters,
             "replanned": replanned,
-            "clearance": jnp.minimum(static_clear, crowd_clear),  # m from the robot centre, at the attempted pose
+            # m from the robot centre to the nearest obstacle, at the attempted pose (before a refused move
+            # is undone); static obstacles count up to (window_cells - 1) * resolution (0.4 m by default)
+            # and read that cap when farther, since the reward terms need no more.
+            "clearance": jnp.minimum(static_clear, crowd_clear),
             "collisions": next_state.collisions,
         }
         return obs, next_state, reward, terminated, truncated, info

@@ -153,7 +153,7 @@ def generate_grids(key: jax.Array, cfg: MapConfig, stage: StageRow) -> Grids:
     side_m = stage.size.astype(jnp.float32) * cfg.resolution
     border = _area_mask(cfg, stage.size)
     kind = stage.map_kind
-    extent_x = jnp.where(kind == MIXED, 0.5 * side_m, side_m)
+    extent_x = jnp.where(kind == MIXED, cfg.mixed_room_fraction * side_m, side_m)
     walls = _walls(k_walls, cfg, side_m, extent_x, closing_wall=kind == MIXED)
     walls = walls & ((kind == INDOOR) | (kind == MIXED))
     # Known and unknown obstacles side by side: one compiled copy of the obstacle sampler, the same draws.

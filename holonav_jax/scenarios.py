@@ -11,7 +11,8 @@ recompiles a planner: only `EnvParams` (the stage table row and the level pool) 
 
 Interpretation (the paper does not give numbers): obstacles in the "N obstacles" scenarios are the
 moving ones (the paper moves them with Pedsim), on a 20 m outdoor map with a few static obstacles;
-"clusters" groups the static obstacles around 4 centres; "running" obstacles walk at 0.6-1.0 m/s.
+"clusters" groups the static obstacles around centres (4 for the known ones, 4 others for the unknown
+ones); "running" obstacles walk at 0.6-1.0 m/s.
 """
 
 from __future__ import annotations

@@ -53,7 +53,7 @@ class Store:
             hint = ""
             if "tree structures do not match" in str(err):
                 hint = ("; its training state has another structure: written by an older holonav_jax (the state "
-                        "gained fields on 2026-12-14, and the optimizer's adam_eps on 2026-12-17) or another "
+                        "gained fields on 2026-12-14, and the optimizer's adam_eps on 2026-12-16) or another "
                         "configuration. Its policy can still be evaluated")
             raise CheckpointError(f"checkpoint {self.directory / str(step)} cannot be restored "
                                   f"({type(err).__name__}: {str(err).splitlines()[0][:300]}){hint}") from None

@@ -205,7 +205,7 @@ class Progress:
     """A tqdm bar on a terminal (or `progress=bar`), one log line per chunk otherwise; nothing if `quiet`."""
 
     def __init__(self, cfg: TrainConfig, done_steps: int, total_steps: int, quiet: bool = False):
-        use_bar = cfg.progress == "bar" or (cfg.progress == "auto" and sys.stderr.isatty())
+        use_bar = not quiet and (cfg.progress == "bar" or (cfg.progress == "auto" and sys.stderr.isatty()))
         self.bar, self.quiet = None, quiet
         if use_bar:
             from tqdm import tqdm

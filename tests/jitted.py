@@ -27,6 +27,12 @@ def reset(env):
     return _cached("reset", env, lambda: jax.jit(env.reset))
 
 
+def reset_level_ids(env):
+    """jitted `(keys [n, 2], params) -> level ids [n]` of `env.reset`."""
+    return _cached("reset_level_ids", env,
+                   lambda: jax.jit(jax.vmap(lambda k, p: env.reset(k, p)[1].level_id, in_axes=(0, None))))
+
+
 def batch_reset(env):
     """jitted `env.reset` vmapped over keys: `(keys [n, 2], params) -> (obs [n, ...], state [n, ...])`."""
     return _cached("batch_reset", env, lambda: jax.jit(jax.vmap(env.reset, in_axes=(0, None))))

@@ -185,7 +185,7 @@ def test_same_seed_same_result_and_seeds_differ(env7):
         keys = jax.random.split(jax.random.PRNGKey(seed + 100), 4)
         return step(keys, state, jnp.tile(jnp.array([0.7, 0.3]), (4, 1)), params)
     a, b, c = run(0), run(0), run(1)
-    assert tree_allclose(a, b, atol=0)
+    assert tree_equal(a, b)
     assert not np.allclose(a[0], c[0])
 
 
@@ -337,7 +337,7 @@ def test_evaluation_mode_counts_collision_events_and_goes_on(env7):
 def test_resets_skip_levels_whose_generation_failed(env7):
     env, params = env7
     keys = jax.random.split(jax.random.PRNGKey(3), 64)
-    reset_levels = jax.jit(jax.vmap(lambda k, p: env.reset(k, p)[1].level_id, in_axes=(0, None)))
+    reset_levels = jitted.reset_level_ids(env)
     drawn = np.asarray(reset_levels(keys, params))
     assert len(set(drawn.tolist())) > 4  # all valid: the uniform draw over the 8 slots
     valid = np.zeros(env.config.pool_size, bool)
@@ -346,3 +346,18 @@ def test_resets_skip_levels_whose_generation_failed(env7):
     got = np.asarray(reset_levels(keys, broken))
     # Each draw moves on to the next valid slot: 0-2 -> 2, 3-5 -> 5, 6-7 -> 2 (cyclic).
     np.testing.assert_array_equal(got, np.where((drawn >= 3) & (drawn <= 5), 5, 2))
+
+
+def test_resets_skip_the_slots_reserved_for_the_next_refresh(env7):
+    """With the cursor at 6 and a reserve of 3, slots 6, 7 and 0 are next in line for a refresh: resets
+    draw from the other five, all of them (64 draws), and still skip invalid ones among those."""
+    env, params = env7
+    keys = jax.random.split(jax.random.PRNGKey(3), 64)
+    reset_levels = jitted.reset_level_ids(env)
+    reserved = params._replace(pool_reserve=jnp.int32(3), pool=params.pool._replace(cursor=jnp.int32(6)))
+    assert set(np.asarray(reset_levels(keys, reserved)).tolist()) == {1, 2, 3, 4, 5}
+    valid = np.ones(env.config.pool_size, bool)
+    valid[[2, 3]] = False
+    broken = reserved._replace(pool=reserved.pool._replace(
+        levels=reserved.pool.levels._replace(valid=jnp.asarray(valid))))
+    assert set(np.asarray(reset_levels(keys, broken)).tolist()) == {1, 4, 5}

@@ -153,6 +153,32 @@ def test_a_seed_the_run_did_not_train_exits_2(suffix, message, capsys, tmp_path)
     assert not (tmp_path / "x").exists()
 
 
+def test_episode_table_scores_outcomes_by_the_collision_allowance():
+    """Three hand-made episodes (0.1 m per step along x, dt 0.1 s): one reaches the goal at its third
+    step after touching something at its second, one reaches it cleanly at its fourth, one never does."""
+    steps, episodes = 5, 3
+    moved = np.minimum(np.arange(1, steps + 1)[:, None], np.array([3, 4, 5])[None, :]) * 0.1  # frozen once done
+    position = np.stack([moved, np.zeros_like(moved)], axis=-1)
+    valid = np.arange(steps)[:, None] < np.array([3, 4, 5])[None, :]
+    reached, collided = np.zeros((steps, episodes), bool), np.zeros((steps, episodes), bool)
+    reached[2, 0], reached[3, 1], collided[1, 0] = True, True, True
+    rec = evaluate.Record(position=position, speed=np.full((steps, episodes), 1.0), collided=collided,
+                          clearance=np.ones((steps, episodes)), valid=valid, reached=reached,
+                          crowd=np.zeros((steps, episodes, 1, 2)), crowd_active=None)
+    start, shortest = np.zeros((episodes, 3)), np.array([0.3, 0.4, 1.0])
+    strict = evaluate.episode_table(start, rec, shortest, 0.1, 0)
+    np.testing.assert_array_equal(strict["collisions"], [1, 0, 0])
+    np.testing.assert_array_equal(strict["success"], [0, 1, 0])
+    np.testing.assert_array_equal(strict["timeout"], [0, 0, 1])  # reached after a collision: neither
+    np.testing.assert_allclose(strict["time_to_goal"], [np.nan, 0.4, np.nan])
+    np.testing.assert_allclose(strict["spl"], [0.0, 1.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(strict["path_length"], [0.3, 0.4, 0.5], atol=1e-6)
+    lenient = evaluate.episode_table(start, rec, shortest, 0.1, 1)
+    np.testing.assert_array_equal(lenient["success"], [1, 1, 0])
+    np.testing.assert_allclose(lenient["time_to_goal"], [0.3, 0.4, np.nan])
+    np.testing.assert_allclose(lenient["spl"], [1.0, 1.0, 0.0], atol=1e-6)
+
+
 def test_planners_that_would_share_a_label_exit_2(capsys, tmp_path):
     """Runs are labelled by their folder name, so two runs named alike (or a planner listed twice) would
     mix their rows in the tables: refused before anything runs."""

@@ -89,13 +89,13 @@ def test_plan_reward_terms_use_the_level_plan(env1):
     _, state = jitted.reset(env)(jax.random.PRNGKey(5), params)
     assert float(state.plan_distance) < 0.5 * 0.1 * math.sqrt(2) + 1e-6  # the plan starts at the start cell
     _, nxt, _, _, _, info = jitted.step(env)(jax.random.PRNGKey(6), state, jnp.array([0.6, 0.0]), params)
-    if not bool(info["collision"]):
-        # 0.1 v, weighted by the cosine between the heading and the plan 5 points on from the closest one.
-        pts, i = np.asarray(nxt.plan.points), int(nxt.plan_index)
-        ahead = pts[min(i + 5, int(nxt.plan.length) - 1)] - pts[i]
-        heading = float(nxt.pose[2])
-        cos = (ahead[0] * math.cos(heading) + ahead[1] * math.sin(heading)) / np.hypot(*ahead)
-        assert float(info["reward_terms"]["follow_plan"]) == pytest.approx(0.1 * 0.6 * cos, rel=1e-4, abs=1e-6)
+    assert not bool(info["collision"])  # a 6 cm step from a start with clearance
+    # 0.1 v, weighted by the cosine between the heading and the plan 5 points on from the closest one.
+    pts, i = np.asarray(nxt.plan.points), int(nxt.plan_index)
+    ahead = pts[min(i + 5, int(nxt.plan.length) - 1)] - pts[i]
+    heading = float(nxt.pose[2])
+    cos = (ahead[0] * math.cos(heading) + ahead[1] * math.sin(heading)) / np.hypot(*ahead)
+    assert float(info["reward_terms"]["follow_plan"]) == pytest.approx(0.1 * 0.6 * cos, rel=1e-4, abs=1e-6)
     assert float(info["reward_terms"]["abrupt_turn"]) == 0.0
 
 

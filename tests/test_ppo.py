@@ -56,6 +56,7 @@ class TinyNetwork(NamedTuple):
     obs: jax.Array  # [9 steps, 3 environments, 36 beams + 104]
     forward: Any  # jitted ppo.sequence_forward(net, params, carry, obs, start)
     apply: Any  # jitted net.apply(params, carry, obs, start)
+    loss: Any  # jitted ppo.ppo_loss(net, params, carry, batch, advantages, targets, PPOConfig(), hyper)
 
 
 @pytest.fixture(scope="module")
@@ -68,11 +69,12 @@ def network() -> TinyNetwork:
     obs = jnp.abs(jax.random.normal(jax.random.PRNGKey(0), (9, 3, 36 + 104)))
     params = jax.jit(net.init)(jax.random.PRNGKey(1), networks.initial_carry(cfg, (3,)), obs[0], jnp.zeros(3, bool))
     forward = jax.jit(lambda p, c, o, s: ppo.sequence_forward(net, p, c, o, s))
-    return TinyNetwork(net, cfg, params, obs, forward, jax.jit(net.apply))
+    loss = jax.jit(lambda p, c, b, a, t, h: ppo.ppo_loss(net, p, c, b, a, t, PPOConfig(), h))
+    return TinyNetwork(net, cfg, params, obs, forward, jax.jit(net.apply), loss)
 
 
 def test_lstm_carry_is_reset_at_episode_starts(network):
-    net, cfg, params, obs, forward, apply = network
+    net, cfg, params, obs, forward, apply, _ = network
     start = jnp.zeros((9, 3), bool).at[4, 1].set(True)
     carry = jax.tree_util.tree_map(lambda x: x + 0.7, networks.initial_carry(cfg, (3,)))  # a non-zero carry
     mean, _, value = forward(params, carry, obs, start)
@@ -93,7 +95,7 @@ def test_lstm_carry_is_reset_at_episode_starts(network):
 def test_loss_at_the_old_policy(network):
     """At the policy that collected the data: ratio 1, KL 0, nothing clipped; the policy loss is
     -mean(normalised advantages) = 0, and the value loss is half the mean squared error."""
-    net, cfg, params, obs, forward, _ = network
+    net, cfg, params, obs, forward, _, loss = network
     start = jnp.zeros((9, 3), bool)
     carry = networks.initial_carry(cfg, (3,))
     mean, log_std, value = forward(params, carry, obs, start)
@@ -104,7 +106,6 @@ def test_loss_at_the_old_policy(network):
     adv = jax.random.normal(jax.random.PRNGKey(3), (9, 3))
     targets = value + 2.0
     hp = ppo.PPOHyper.from_config(PPOConfig())
-    loss = jax.jit(lambda p, c, b, a, t, h: ppo.ppo_loss(net, p, c, b, a, t, PPOConfig(), h))
     total, parts = loss(params, carry, batch, adv, targets, hp)
     assert float(parts["approx_kl"]) == pytest.approx(0.0, abs=1e-6)
     assert float(parts["clip_fraction"]) == 0.0
@@ -113,6 +114,37 @@ def test_loss_at_the_old_policy(network):
     want_entropy = float(np.sum(np.asarray(log_std) + 0.5 * np.log(2 * np.pi * np.e)))
     assert float(parts["entropy"]) == pytest.approx(want_entropy, rel=1e-5)
     assert float(total) == pytest.approx(0.22 * 2.0 - 0.005 * want_entropy, rel=1e-4)
+
+
+def test_loss_away_from_the_old_policy_matches_numpy(network):
+    """Ratios spread over 0.5-1.5 (the stored log-probabilities shifted), so that the clip acts on both
+    sides for both signs of the advantage; clip, value and entropy coefficients all different."""
+    net, cfg, params, obs, forward, _, loss = network
+    start = jnp.zeros((9, 3), bool)
+    carry = networks.initial_carry(cfg, (3,))
+    mean, log_std, value = forward(params, carry, obs, start)
+    action = mean - 0.2
+    log_ratio = np.log(np.random.default_rng(4).uniform(0.5, 1.5, (9, 3)))
+    new_log_prob = np.asarray(networks.gaussian_log_prob(action, mean, log_std))
+    batch = ppo.Transition(obs=obs, start=start, action=action, log_prob=jnp.asarray(new_log_prob - log_ratio),
+                           value=value, reward=jnp.zeros((9, 3)), done=start)
+    adv = np.asarray(jax.random.normal(jax.random.PRNGKey(5), (9, 3)))
+    targets = np.asarray(value) + np.linspace(-1.0, 1.0, 27).reshape(9, 3)
+    hp = ppo.PPOHyper.from_config(PPOConfig(clip_epsilon=0.15, value_coef=0.4, entropy_coef=0.03))
+    total, parts = loss(params, carry, batch, jnp.asarray(adv), jnp.asarray(targets), hp)
+
+    ratio = np.exp(log_ratio)
+    a = (adv - adv.mean()) / (adv.std() + 1e-8)
+    policy = -np.mean(np.minimum(ratio * a, np.clip(ratio, 0.85, 1.15) * a))
+    value_loss = 0.5 * np.mean((np.asarray(value) - targets) ** 2)
+    entropy = float(np.sum(np.asarray(log_std) + 0.5 * np.log(2 * np.pi * np.e)))
+    clipped = np.abs(ratio - 1) > 0.15
+    assert 0 < clipped.mean() < 1 and (a[clipped] > 0).any() and (a[clipped] < 0).any()
+    assert float(parts["policy_loss"]) == pytest.approx(policy, rel=1e-4, abs=1e-6)
+    assert float(parts["value_loss"]) == pytest.approx(value_loss, rel=1e-5)
+    assert float(parts["clip_fraction"]) == pytest.approx(clipped.mean(), abs=1e-6)
+    assert float(parts["approx_kl"]) == pytest.approx(np.mean((ratio - 1) - log_ratio), rel=1e-3, abs=1e-6)
+    assert float(total) == pytest.approx(policy + 0.4 * value_loss - 0.03 * entropy, rel=1e-4, abs=1e-6)
 
 
 ROLLOUT_EPISODE_STEPS, ROLLOUT_STEPS = 7, 23  # every environment ends >= 3 episodes in one rollout
@@ -169,10 +201,12 @@ def test_reward_scale_scales_the_learners_rewards_but_not_the_logged_returns(tin
 def test_truncated_steps_are_bootstrapped_from_the_final_observation_and_terminated_ones_are_not(tiny_rollout):
     """Oracle: the rollout replayed step by step in Python with the same keys. A time-limit ending adds
     gamma * V(final observation), V taken with the LSTM carry after that step (not before it, and not
-    reset); an ending by collision or goal adds nothing."""
+    reset); an ending by collision or goal adds nothing. Environment 0 starts inside the border wall's
+    robot radius, so its first episode ends in a collision at once."""
     env, env_params, net, ids, state, params, _ = tiny_rollout
     hp = _hyper(reward_scale=0.5)
     gamma = float(hp.gamma)
+    state = state._replace(env_state=state.env_state._replace(pose=state.env_state.pose.at[0, 0].set(0.15)))
     _, traj, _, _ = tiny_rollout.run(state, hp)
     space = env.action_space(env_params)
     low, high = jnp.asarray(space.low), jnp.asarray(space.high)
@@ -191,6 +225,7 @@ def test_truncated_steps_are_bootstrapped_from_the_final_observation_and_termina
         rs = rs._replace(env_state=env_state, obs=obs, start=terminated | truncated, carry=carry)
     kinds = np.stack(kinds)
     assert (kinds == 2).sum() >= 6  # the environments reached the 7-step limit several times
+    assert kinds[0, 0] == 1  # ... and environment 0 collided at its first step
     np.testing.assert_allclose(np.asarray(traj.reward), np.stack(want), rtol=1e-5, atol=1e-6)
 
 

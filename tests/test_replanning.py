@@ -34,6 +34,7 @@ def _incremental(field, start_rc, cells_per_call, max_points):
 @pytest.mark.parametrize("cells_per_call", [1, 7, 24])
 def test_incremental_trace_equals_the_full_trace(cells_per_call):
     rng = np.random.default_rng(cells_per_call)
+    checked = 0
     for _ in range(4):
         free = ~random_grid(rng, 40, 0.12, blobs=4)
         cells = np.argwhere(free)
@@ -46,6 +47,8 @@ def test_incremental_trace_equals_the_full_trace(cells_per_call):
         assert length == int(want_length)
         assert calls == math.ceil(length / cells_per_call)
         np.testing.assert_allclose(points[:length], (np.asarray(want_cells)[:length, ::-1] + 0.5) * RES, atol=1e-6)
+        checked += 1
+    assert checked >= 3
 
 
 def test_trace_from_an_unreachable_cell_steps_onto_the_field_or_stops():

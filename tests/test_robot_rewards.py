@@ -42,7 +42,8 @@ def test_static_clearance_is_exact_in_window():
     grid = rng.random((9, 9)) < 0.1
     grid[4, 4] = False
     for _ in range(20):
-        x, y = 5.0 + rng.uniform(0.4, 0.5), 3.0 + rng.uniform(0.4, 0.5)  # inside window cell (4, 4)
+        # In the window's centre cell (4, 4): grid cell (30, 50), the window starting at (26, 46).
+        x, y = 5.0 + rng.uniform(0.0, 0.1), 3.0 + rng.uniform(0.0, 0.1)
         got = float(robot.static_clearance(jnp.asarray(grid), jnp.array([26, 46]), jnp.array([x, y]), 0.1, 0.3))
         # The window starts at grid cell (26, 46): shift the oracle's coordinates accordingly.
         want = min(oracles.point_clearance(grid, 0.1, x - 4.6, y - 2.6), 0.3)

@@ -14,9 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from holonav_jax import cli, train, trainer
+from holonav_jax import cli, ppo, train, trainer
 from holonav_jax import env as env_lib
-from holonav_jax.train_config import TrainConfig, validate
+from holonav_jax.train_config import PPOConfig, TrainConfig, validate
 from tests.conftest import tree_equal
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,6 +28,7 @@ TINY = ["agent=1", "num_seeds=2", "num_envs=16", "ppo.rollout_steps=16", "ppo.nu
         "updates_per_chunk=2", "env.pool_size=8", "env.episode_steps=64", "curriculum.refresh_levels=1",
         "curriculum.min_episodes=50", "progress=log"]
 SEEDS = 2
+UPDATES = 8  # of the straight CLI run (256 steps each): 4 chunks
 
 
 @pytest.fixture(autouse=True)
@@ -92,7 +93,24 @@ def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_progr
     assert tree_equal(_seed(new, 1), _seed(plain, 1)) and tree_equal(_seed(metrics, 1), _seed(plain_metrics, 1))
 
 
-def test_without_success_the_stage_stays_and_the_pool_refreshes_round_robin(tiny_program):
+def test_a_complete_sample_without_success_keeps_the_stage(tiny_program):
+    """Episodes cut to 4 steps, which time out before any goal, and a sample of one episode per
+    environment (both numbers of the state, so the same program): every update completes a sample
+    with no success, a decision is made, and the stage stays."""
+    prog, state, chunk, _ = tiny_program
+    short = state._replace(
+        env_params=state.env_params._replace(max_steps=jnp.full_like(state.env_params.max_steps, 4)),
+        hyper=state.hyper._replace(curriculum=state.hyper.curriculum._replace(
+            min_episodes=jnp.full_like(state.hyper.curriculum.min_episodes, prog.cfg.num_envs))))
+    new, metrics = chunk(short)
+    assert np.all(np.asarray(metrics["episodes"]) >= prog.cfg.num_envs)
+    assert np.all(np.asarray(metrics["successes"]) == 0)
+    assert np.all(np.asarray(new.curriculum.episodes) == 0)  # the last update's sample was decided, restarted
+    np.testing.assert_array_equal(np.asarray(metrics["next_stage"]), np.asarray(metrics["stage"]))
+    assert np.all(np.asarray(new.env_params.stage) == 1)
+
+
+def test_the_pool_refreshes_round_robin_and_never_under_a_running_episode(tiny_program):
     prog, state, chunk, (new, metrics) = tiny_program
     assert np.all(np.asarray(metrics["next_stage"]) == 1)
     refresh = prog.cfg.curriculum.refresh_levels
@@ -101,12 +119,15 @@ def test_without_success_the_stage_stays_and_the_pool_refreshes_round_robin(tiny
     new_goal = np.asarray(new.env_params.pool.levels.goal[0])
     assert not np.allclose(old_goal[: 2 * refresh], new_goal[: 2 * refresh])  # slots 0, 1 are fresh levels
     np.testing.assert_array_equal(old_goal[2 * refresh:], new_goal[2 * refresh:])  # the rest untouched
-    # Resets never draw the slots next in line for a refresh.
-    reserve = prog.cfg.pool_reserve()
-    cursor = int(new.env_params.pool.cursor[0])
-    reserved = {(cursor + i) % prog.cfg.env.pool_size for i in range(reserve)}
-    started = np.asarray(new.rollout.start[0])
-    assert not reserved & set(np.asarray(new.rollout.env_state.level_id[0])[started].tolist())
+    # The first resets (cursor 0) skip the `reserve` slots next in line, so the episodes still running
+    # from them (all 2 x 16 steps of the chunk: episodes last 64) are on levels the refresh left alone.
+    reserve, size = prog.cfg.pool_reserve(), prog.cfg.env.pool_size
+    assert 2 * refresh <= reserve < size
+    first = np.asarray(state.rollout.env_state.level_id)
+    assert set(first.ravel().tolist()) <= set(range(reserve, size))
+    running = np.asarray(new.rollout.env_state.step) == 2 * prog.cfg.ppo.rollout_steps
+    assert running.any()
+    np.testing.assert_array_equal(np.asarray(new.rollout.env_state.level_id)[running], first[running])
 
 
 def test_step_back_threshold_is_checked_only_when_step_back_is_on():
@@ -122,6 +143,55 @@ def test_resume_cannot_change_the_length_of_an_annealed_run(tmp_path):
     with pytest.raises(cli.UsageError, match="total_steps"):
         train.resolve([f"resume={tmp_path}", "total_steps=8192"], 1)
     assert train.resolve([f"resume={tmp_path}", "total_steps=4096"], 1)[0].total_steps == 4096
+
+
+def test_resume_accepts_only_the_length_and_the_progress(tmp_path):
+    (tmp_path / train.CONFIG_FILE).write_text(cli.to_yaml(TrainConfig().with_env_resolved()))
+    for args, key in ((["num_envs=64"], "num_envs"), (["ppo.learning_rate=1e-3"], "ppo.learning_rate")):
+        with pytest.raises(cli.UsageError, match=f"{key}: cannot change when resuming"):
+            train.resolve([f"resume={tmp_path}", *args], 1)
+    assert train.resolve([f"resume={tmp_path}", "progress=log"], 1)[0].progress == "log"
+    with pytest.raises(cli.UsageError, match="env.agent"):
+        train.resolve(["env.agent=2", f"runs_dir={tmp_path}"], 1)
+
+
+def test_csv_log_drops_the_rows_past_the_checkpoint_on_resume(tmp_path):
+    path = tmp_path / "metrics.csv"
+    log = train.CsvLog(path, ["seed", "update", "loss"], None)
+    log.append([{"seed": s, "update": u, "loss": u / 10} for u in range(1, 7) for s in (0, 1)])
+    resumed = train.CsvLog(path, ["seed", "update", "loss"], keep_until_update=4)  # the checkpoint at 4
+    resumed.append([{"seed": 0, "update": 5, "loss": 9.0}])
+    rows = list(csv.DictReader(path.open()))
+    kept = [(str(s), str(u)) for u in range(1, 5) for s in (0, 1)]
+    assert [(r["seed"], r["update"]) for r in rows] == [*kept, ("0", "5")]
+    assert rows[-1]["loss"] == "9.0"
+
+
+def test_learning_rate_annealing_decays_linearly_to_zero_over_the_run():
+    cfg = PPOConfig(anneal_learning_rate=True, learning_rate=1e-3, epochs=2, num_minibatches=3)
+    optimizer = ppo.make_optimizer(cfg, num_updates=5)  # 5 x 2 x 3 = 30 optimizer steps
+    params = {"w": jnp.ones(3)}
+    state = optimizer.init(params)
+    rates = []
+    for _ in range(31):
+        _, state = optimizer.update({"w": jnp.ones(3)}, state, params)
+        rates.append(float(state.hyperparams["learning_rate"]))
+    np.testing.assert_allclose(rates[:3], [1e-3, 1e-3 * 29 / 30, 1e-3 * 28 / 30], rtol=1e-5)
+    assert rates[29] == pytest.approx(1e-3 / 30, rel=1e-4) and rates[30] == 0.0
+    assert float(ppo.make_optimizer(PPOConfig(), 5).init(params).hyperparams["adam_eps"]) == pytest.approx(1e-5)
+
+
+def test_checkpoints_keep_the_last_few(tmp_path):
+    from holonav_jax import checkpoint
+    store = checkpoint.Store(tmp_path / "checkpoints", keep=3)
+    for step in range(1, 6):
+        store.save(step, {"x": jnp.full(2, float(step))})
+    assert sorted(int(p.name) for p in (tmp_path / "checkpoints").glob("[0-9]*")) == [3, 4, 5]
+    assert store.latest_step() == 5
+    restored = store.restore_latest({"x": jax.ShapeDtypeStruct((2,), jnp.float32)},
+                                    {"x": jax.sharding.SingleDeviceSharding(jax.devices()[0])})
+    np.testing.assert_array_equal(restored["x"], [5.0, 5.0])
+    store.close()
 
 
 def test_pool_reserve_must_fit_the_pool():
@@ -177,7 +247,7 @@ def cli_runs(tmp_path_factory, compile_cache):
     """A straight 2-chunk run of 2 seeds (the one the stopped-and-resumed and the 2-device runs are compared
     with)."""
     root = tmp_path_factory.mktemp("runs")
-    straight = run_cli([*TINY, f"runs_dir={root}", "name=straight", "total_steps=1024"], compile_cache)
+    straight = run_cli([*TINY, f"runs_dir={root}", "name=straight", f"total_steps={UPDATES * 256}"], compile_cache)
     return root, {"straight": straight}
 
 
@@ -185,7 +255,7 @@ def cli_runs(tmp_path_factory, compile_cache):
 def cli_variants(cli_runs, compile_cache):
     """Beside the runs of `cli_runs`: seed 0 of the straight run alone, on 2 devices."""
     root, procs = cli_runs
-    two = run_cli([*TINY, f"runs_dir={root}", "total_steps=1024", "name=two_devices", "num_seeds=1"],
+    two = run_cli([*TINY, f"runs_dir={root}", f"total_steps={UPDATES * 256}", "name=two_devices", "num_seeds=1"],
                   compile_cache, devices=2)
     return root, {**procs, "two_devices": two}
 
@@ -197,13 +267,13 @@ def test_cli_writes_config_metrics_checkpoints(cli_runs):
     assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).num_envs == 16
     rows = read_metrics(run)
     for seed in range(SEEDS):
-        assert [int(r["update"]) for r in rows if int(r["seed"]) == seed] == [1, 2, 3, 4]
-        assert [int(r["env_steps"]) for r in rows if int(r["seed"]) == seed] == [256, 512, 768, 1024]
-    assert len(rows) == 4 * SEEDS and set(train.METRIC_COLUMNS) == set(rows[0])
+        assert [int(r["update"]) for r in rows if int(r["seed"]) == seed] == list(range(1, UPDATES + 1))
+        assert [int(r["env_steps"]) for r in rows if int(r["seed"]) == seed] == [256 * (u + 1) for u in range(UPDATES)]
+    assert len(rows) == UPDATES * SEEDS and set(train.METRIC_COLUMNS) == set(rows[0])
     for r in rows:
         assert 0.0 <= float(r["success_rate"] or 0) <= 1.0 and np.isfinite(float(r["loss"]))
-    assert (run / "checkpoints" / "4").is_dir()
-    assert (run / "stage_history.csv").is_file()
+    assert (run / "checkpoints" / str(UPDATES)).is_dir()
+    assert (run / "stage_history.csv").read_text().splitlines() == ["seed,update,env_steps,from_stage,to_stage"]
 
 
 def _close(a: dict, b: dict, keys, rtol: float) -> bool:
@@ -233,14 +303,14 @@ def test_two_devices_give_the_one_device_result(cli_variants):
 
 
 def test_seeds_in_one_program_train_independently(cli_runs):
-    """`num_seeds=2` (seeds 0 and 1): seed 1 is a run of its own, with its own metrics and stage history
-    (seed 0 is the one-seed run of the test above; the stop-and-resume test restores both from one
-    checkpoint)."""
+    """`num_seeds=2` (seeds 0 and 1): seed 1 is a run of its own, with its own rows in metrics.csv (seed 0
+    is the one-seed run of the test above; the stop-and-resume test restores both from one checkpoint;
+    the stage-switch test checks that one seed's switch leaves the other alone)."""
     root, procs = cli_runs
     assert procs["straight"].returncode == 0, procs["straight"].stderr[-3000:]
     rows = read_metrics(root / "straight")
     by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in (0, 1)}
-    assert [int(r["update"]) for r in by_seed[1]] == [1, 2, 3, 4]
+    assert [int(r["update"]) for r in by_seed[1]] == list(range(1, UPDATES + 1))
     assert not all(_close(a, b, ("loss", "mean_return"), 1e-4) for a, b in zip(by_seed[0], by_seed[1]))
     history = (root / "straight" / "stage_history.csv").read_text().splitlines()
     assert history[0].startswith("seed,")
@@ -258,11 +328,11 @@ def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_overwritten(cli_runs
     root, _ = cli_runs
     run = tmp_path / "broken"
     shutil.copytree(root / "straight", run)
-    for f in (run / "checkpoints" / "4").rglob("*"):
+    for f in (run / "checkpoints" / str(UPDATES)).rglob("*"):
         if f.is_file() and f.name != "_CHECKPOINT_METADATA" and f.name != "commit_success.txt":
             f.write_bytes(b"garbage")
     before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
-    proc = run_cli([f"resume={run}", "total_steps=2048"], compile_cache)
+    proc = run_cli([f"resume={run}", f"total_steps={2 * UPDATES * 256}"], compile_cache)
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "cannot be restored" in proc.stderr
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
@@ -310,7 +380,8 @@ def test_sigterm_saves_a_checkpoint_that_resumes_to_the_uninterrupted_result(cli
     the first chunk), a run saves update 0; resumed from there and stopped again after a chunk, with a
     checkpoint written after every chunk (a signal raising inside orbax's save broke it), it saves the
     updates done; and it resumes from that checkpoint to the end, with the metrics of the straight run
-    bit for bit (the run's length and checkpoint interval change no number)."""
+    bit for bit, the resumed updates included (the run's length and checkpoint interval change no
+    number)."""
     run = tmp_path / "killed"
     status, _, err = _start_and_stop([*TINY, f"runs_dir={tmp_path}", "name=killed", "total_steps=100000000",
                                       "checkpoint_every=1"], compile_cache, "building level pools")
@@ -322,23 +393,25 @@ def test_sigterm_saves_a_checkpoint_that_resumes_to_the_uninterrupted_result(cli
 
     assert saved() == [0] and read_metrics(run) == []
 
-    status, out, err = _start_and_stop([f"resume={run}"], compile_cache, "steps/s", delay_s=1.0)
+    status, out, err = _start_and_stop([f"resume={run}"], compile_cache, "steps/s")
     assert status == 130, err[-2000:]
     assert f"resumed {run} at update 0" in out and "interrupted (SIGTERM)" in err
     last = saved()[-1]
     assert last >= 2 and [int(r["update"]) for r in read_metrics(run)][-1] >= last
+    # Stopped after the chunk in flight when the first progress line came (update 4, or 6 if the next
+    # chunk had begun), so the resume below trains some of the straight run's updates.
+    assert last < UPDATES, f"stopped only at update {last}"
 
-    resumed = run_cli([f"resume={run}", f"total_steps={(last + 2) * 256}"], compile_cache)
+    resumed = run_cli([f"resume={run}", f"total_steps={UPDATES * 256}"], compile_cache)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"resumed {run} at update {last}" in resumed.stdout
-    # The new length is the run's own now: a plain resume finds it done.
-    assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).total_steps == (last + 2) * 256
+    # The new length is the run's own now: a plain resume trains to it.
+    assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).total_steps == UPDATES * 256
     rows = read_metrics(run)
     for seed in range(SEEDS):
-        assert [int(r["update"]) for r in rows if int(r["seed"]) == seed] == list(range(1, last + 3))
+        assert [int(r["update"]) for r in rows if int(r["seed"]) == seed] == list(range(1, UPDATES + 1))
     root, _ = cli_runs
-    straight = read_metrics(root / "straight")
-    assert _without_timing(rows[:len(straight)]) == _without_timing(straight)
+    assert _without_timing(rows) == _without_timing(read_metrics(root / "straight"))
 
 
 def test_plots_draw_the_training_figures(cli_variants, tmp_path):

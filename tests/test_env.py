@@ -108,6 +108,34 @@ def test_collision_terminates_with_penalty(env7):
     assert int(new_state.step) == 0  # auto-reset
 
 
+def test_a_collision_in_the_step_that_reaches_the_goal_is_a_collision(env7):
+    env, params = env7
+    _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
+    state = state._replace(pose=jnp.array([0.35, 10.05, 0.0]))  # overlapping the border wall, as above
+    anywhere = params._replace(robot=params.robot._replace(goal_radius=jnp.float32(100.0)))  # every pose at the goal
+    _, _, _, terminated, _, info = jitted.step(env)(jax.random.PRNGKey(1), state, jnp.zeros(2), anywhere)
+    assert bool(info["collision"]) and not bool(info["success"]) and bool(terminated)
+    assert float(info["reward_terms"]["collision"]) == -50.0 and float(info["reward_terms"]["goal"]) == 0.0
+
+
+def test_a_pedestrian_on_the_robot_is_a_collision(env7):
+    """The robot at its start (clear of static obstacles) with one pedestrian standing on it: a collision,
+    with a negative clearance; without the pedestrian, the same step is clear."""
+    env, params = env7
+    _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
+    here = state.pose[:2]
+    alone = jnp.zeros_like(state.crowd.active)
+    crowd = state.crowd._replace(active=alone.at[0].set(True), position=state.crowd.position.at[0].set(here),
+                                 target=state.crowd.target.at[0].set(here),
+                                 velocity=jnp.zeros_like(state.crowd.velocity))
+    step = jitted.step(env)
+    _, _, _, terminated, _, info = step(jax.random.PRNGKey(1), state._replace(crowd=crowd), jnp.zeros(2), params)
+    assert bool(info["collision"]) and bool(terminated) and float(info["clearance"]) < 0.0
+    _, _, _, _, _, info = step(jax.random.PRNGKey(1), state._replace(crowd=state.crowd._replace(active=alone)),
+                               jnp.zeros(2), params)
+    assert not bool(info["collision"]) and float(info["clearance"]) > env.config.robot.radius
+
+
 def test_reaching_the_goal_is_a_success(env7):
     env, params = env7
     _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)

@@ -316,6 +316,26 @@ def test_seeds_in_one_program_train_independently(cli_runs):
     assert history[0].startswith("seed,")
 
 
+def test_evaluation_loads_one_seeds_policy_from_the_latest_checkpoint(cli_runs):
+    """`evaluate.load_policy("runs/x@1")`: seed 1's network parameters, as a full restore of the run's
+    latest training state has them (a partial restore of the parameters alone), and its label."""
+    from holonav_jax import checkpoint, evaluate
+    root, procs = cli_runs
+    assert procs["straight"].returncode == 0, procs["straight"].stderr[-3000:]
+    run = root / "straight"
+    policy = evaluate.load_policy(f"{run}@1", lambda agent: evaluate.env_for(agent, 64))
+    assert (policy.name, policy.agent) == ("agent 1 (straight, seed 1)", 1)
+    cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    prog = trainer.make_program(validate(cfg, jax.device_count()))
+    abstract = jax.eval_shape(trainer.make_init(prog), jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS)))
+    store = checkpoint.Store(run / "checkpoints", cfg.keep_checkpoints)
+    state = store.restore_latest(abstract, trainer.state_shardings(prog, abstract))
+    store.close()
+    assert int(np.asarray(state.update)[1]) == UPDATES
+    assert tree_equal(policy.prepare(None, None), _seed(state.params, 1))
+    assert not tree_equal(policy.prepare(None, None), _seed(state.params, 0))
+
+
 def test_existing_run_folder_is_not_overwritten(cli_runs, capsys):
     root, _ = cli_runs
     before = (root / "straight" / "metrics.csv").read_bytes()

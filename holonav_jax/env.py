@@ -72,8 +72,8 @@ class EnvState(NamedTuple):
 
 
 class Box(NamedTuple):
-    low: np.ndarray
-    high: np.ndarray
+    low: np.ndarray | jax.Array
+    high: np.ndarray | jax.Array
     shape: tuple[int, ...]
     dtype: Any = jnp.float32
 
@@ -147,10 +147,15 @@ class NavEnv:
                 high[idx] = np.tile([diagonal, np.pi], (idx.stop - idx.start) // 2)
         return Box(low=low, high=high, shape=(n,))
 
-    def action_space(self, params: EnvParams) -> Box:
-        r = self.config.robot
-        return Box(low=np.array([r.v_min, -r.omega_max], np.float32),
-                   high=np.array([r.v_max, r.omega_max], np.float32), shape=(2,))
+    def action_space(self, params: EnvParams | None) -> Box:
+        """Bounds of the (v, omega) command in m/s and rad/s: `params.robot`'s limits (arrays, so under jit
+        a changed limit does not recompile), or the config's (numpy) with `params` None."""
+        if params is None:
+            r = self.config.robot
+            return Box(low=np.array([r.v_min, -r.omega_max], np.float32),
+                       high=np.array([r.v_max, r.omega_max], np.float32), shape=(2,))
+        r = params.robot
+        return Box(low=jnp.stack([r.v_min, -r.omega_max]), high=jnp.stack([r.v_max, r.omega_max]), shape=(2,))
 
     # ------------------------------------------------------------------------------------ API
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:

@@ -43,6 +43,11 @@ def test_spaces(env7):
     assert obs_space.shape == (362,) and act_space.shape == (2,)
     np.testing.assert_allclose(act_space.low, [0.0, -2.0])
     np.testing.assert_allclose(act_space.high, [1.0, 2.0])
+    # The command's bounds follow the parameters (the robot limits in a training state), not the config.
+    slower = params._replace(robot=params.robot._replace(v_max=jnp.float32(0.8), omega_max=jnp.float32(1.5)))
+    np.testing.assert_allclose(env.action_space(slower).low, [0.0, -1.5])
+    np.testing.assert_allclose(env.action_space(slower).high, [0.8, 1.5])
+    np.testing.assert_allclose(env.action_space(None).high, [1.0, 2.0])
     assert obs_space.high[0] == 3.5 and obs_space.low[361] == pytest.approx(-math.pi)
 
 

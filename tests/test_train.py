@@ -93,6 +93,38 @@ def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_progr
     assert tree_equal(_seed(new, 1), _seed(plain, 1)) and tree_equal(_seed(metrics, 1), _seed(plain_metrics, 1))
 
 
+# Numbers of every kind the state holds: PPO, optimizer, curriculum, reward, robot, episode, plan.
+OTHER_NUMBERS = ["ppo.learning_rate=1e-3", "ppo.adam_eps=1e-6", "ppo.max_grad_norm=0.7", "ppo.gamma=0.95",
+                 "ppo.gae_lambda=0.9", "ppo.clip_epsilon=0.3", "ppo.entropy_coef=0.01", "ppo.value_coef=0.5",
+                 "ppo.reward_scale=0.5", "curriculum.advance_success=0.7", "curriculum.min_episodes=7",
+                 "env.reward.goal=3.0", "env.reward.collision=-9.0", "env.robot.v_max=0.8",
+                 "env.episode_steps=80", "env.plan.subgoal_lookahead=1.5"]
+
+
+def test_a_changed_number_reuses_the_compiled_chunk(tiny_program):
+    """The training chunk reads the config's numbers from the state: a config that differs from TINY in
+    numbers of every kind lowers to the same program (so its run finds the chunk in the XLA cache)."""
+    prog, state, chunk, _ = tiny_program
+    cfg = validate(cli.parse(TrainConfig, [*TINY, *OTHER_NUMBERS]).with_env_resolved(), jax.device_count())
+    other_prog = trainer.make_program(cfg)
+    init, numbers = trainer.init_program(other_prog)
+    keys = jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS))
+    other_state = jax.eval_shape(init, keys, jax.eval_shape(lambda k: trainer.build_pools(other_prog, k), keys),
+                                 numbers)
+    base = jax.tree_util.tree_leaves_with_path(trainer.init_numbers(prog))
+    changed = {jax.tree_util.keystr(path) for (path, a), b in zip(base, jax.tree_util.tree_leaves(numbers))
+               if np.any(np.asarray(a) != np.asarray(b))}
+    assert changed == {  # every override reached the state's numbers (the episode length two of them)
+        ".optimizer['learning_rate']", ".optimizer['adam_eps']", ".optimizer['max_grad_norm']",
+        *(f".hyper.ppo.{n}" for n in ("gamma", "gae_lambda", "clip_epsilon", "entropy_coef", "value_coef",
+                                       "reward_scale")),
+        ".hyper.curriculum.advance_success", ".hyper.curriculum.min_episodes", ".env_params.reward.goal",
+        ".env_params.reward.collision", ".env_params.robot.v_max", ".env_params.max_steps",
+        ".env_params.pool_reserve", ".env_params.subgoal_lookahead"}
+    other = trainer.make_chunk(other_prog, other_state).lower(other_state).as_text()
+    assert other == chunk.lower(state).as_text()
+
+
 def test_a_complete_sample_without_success_keeps_the_stage(tiny_program):
     """Episodes cut to 4 steps, which time out before any goal, and a sample of one episode per
     environment (both numbers of the state, so the same program): every update completes a sample

@@ -36,6 +36,11 @@ class RobotConfig:
     omega_max: float = 2.0  # rad/s, |omega| limit, chosen
     dt: float = 0.1  # s per step, arena (Flatland step_size)
     goal_radius: float = 0.3  # m, arena
+    # m, static (the size of the exact clearance window around the robot): static obstacles' clearance is
+    # exact up to here and reads this cap beyond. It must reach the radius, reward.safe_distance and, with
+    # reward.gate_near_obstacles, safe_distance + gate_margin (0.695 m: set 0.7); a static setting of its
+    # own so that changing those reward numbers never recompiles.
+    clearance_range: float = 0.4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,16 +172,11 @@ class EnvConfig:
     # ----------------------------------------------------------------------------------------- derived
     @property
     def window_cells(self) -> int:
-        """Half-width (cells) of the exact local collision / clearance window around the robot.
-
-        The static clearance is exact up to `(window_cells - 1) * resolution` metres and capped there, so
-        the window reaches the robot radius, the safe distance and, with `reward.gate_near_obstacles`,
-        the gate's safe distance + margin (else the gated terms would never pass).
-        """
-        reward = self.reward
-        gate = reward.safe_distance + reward.gate_margin if reward.gate_near_obstacles else 0.0
-        reach = max(self.robot.radius, reward.safe_distance, gate)
-        return int(math.ceil(reach / self.map.resolution)) + 1
+        """Half-width (cells) of the exact local collision / clearance window around the robot: the static
+        clearance is exact up to `(window_cells - 1) * resolution` = `robot.clearance_range` metres (rounded
+        up to whole cells) and capped there."""
+        # The tolerance keeps 0.4 / 0.1 = 4.000000000000001 at 4 cells.
+        return int(math.ceil(self.robot.clearance_range / self.map.resolution - 1e-6)) + 1
 
     @property
     def run_cap(self) -> int:
@@ -270,6 +270,15 @@ def _validate(cfg: EnvConfig) -> None:
     for name in ("safe_distance", "follow_plan_distance", "gate_margin", "time_cost", "abrupt_turn"):
         if not getattr(w, name) >= 0:
             _fail(f"reward.{name}", f"must be >= 0, got {getattr(w, name)}")
+    reach = f"robot.clearance_range ({r.clearance_range} m, static: how far the clearance is exact); raise it"
+    if not r.radius <= r.clearance_range:
+        _fail("robot.radius", f"{r.radius} m exceeds {reach}")
+    if not w.safe_distance <= r.clearance_range:
+        _fail("reward.safe_distance", f"{w.safe_distance} m exceeds {reach}")
+    if w.gate_near_obstacles and not w.safe_distance + w.gate_margin < r.clearance_range:
+        # The gate passes only beyond safe_distance + gate_margin, which a clearance capped there never is.
+        _fail("reward.gate_near_obstacles", f"the gate's safe_distance + gate_margin "
+              f"({w.safe_distance + w.gate_margin:.3f} m) must be below {reach}")
     if not 0 <= w.follow_plan_heading_points < pl.max_points:
         _fail("reward.follow_plan_heading_points", f"must be in 0..plan.max_points - 1, got "
               f"{w.follow_plan_heading_points}")

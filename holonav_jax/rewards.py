@@ -19,8 +19,9 @@ from holonav_jax.config import RewardConfig
 class RewardParams(NamedTuple):
     """Reward weights (part of `EnvParams`; changing them does not recompile).
 
-    The environment measures clearance exactly only up to the reach of `EnvConfig.window_cells`, which
-    the config's safe distance (and gate margin, with gating) sets: raise those in the config, not here.
+    The environment measures clearance exactly only up to `robot.clearance_range` (static), which config
+    validation checks the safe distance (and, with gating, the gate) against; values set here directly
+    must stay within it too.
     """
 
     goal: jax.Array

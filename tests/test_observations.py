@@ -78,6 +78,10 @@ def test_plan_length_feature_for_agents_three_and_five():
     ({"plan.subgoal_lookahead": 3.0}, "plan.subgoal_lookahead"),  # > 24 cells of one re-plan step
     ({"crowd.wall_range": 0.0}, "crowd.wall_range"),
     ({"reward.safe_distance": -0.1}, "reward.safe_distance"),
+    # Beyond the static clearance range (0.4 m) the clearance the reward terms read is capped.
+    ({"reward.safe_distance": 0.45}, "reward.safe_distance"),
+    ({"reward.gate_near_obstacles": True}, "reward.gate_near_obstacles"),  # the gate is at 0.695 m
+    ({"robot.radius": 0.45}, "robot.radius"),
 ])
 def test_bad_plan_settings_fail_at_make(overrides, setting):
     with pytest.raises(ValueError, match=setting):

@@ -130,11 +130,13 @@ def test_polar_goal():
 
 @pytest.mark.parametrize("gated", [False, True])
 def test_environment_clearance_reaches_the_gate_when_gating_is_on(gated):
-    """The gate passes only beyond safe_distance + gate_margin (0.695 m), so with gating on the
-    environment's exact clearance window must reach that far; without it, the window (and so the
-    clearance) stops at the safe distance's window, 0.4 m."""
-    env, params = holonav_jax.make(agent=1, stage=1, pool_size=8, **{"reward.gate_near_obstacles": gated})
+    """The gate passes only beyond safe_distance + gate_margin (0.695 m), so gating needs a clearance
+    range that reaches farther (0.7 m; config validation refuses less); the default range, 0.4 m, covers
+    the safe distance."""
+    env, params = holonav_jax.make(agent=1, stage=1, pool_size=8, **{
+        "reward.gate_near_obstacles": gated, "robot.clearance_range": 0.7 if gated else 0.4})
     reach = (env.config.window_cells - 1) * env.config.map.resolution
+    assert reach == pytest.approx(env.config.robot.clearance_range)
     gate = env.config.reward.safe_distance + env.config.reward.gate_margin
     distance = np.asarray(params.pool.levels.distance[0])
     r, c = np.argwhere(distance > 1.5)[0]

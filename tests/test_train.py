@@ -93,12 +93,37 @@ def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_progr
     assert tree_equal(_seed(new, 1), _seed(plain, 1)) and tree_equal(_seed(metrics, 1), _seed(plain_metrics, 1))
 
 
-# Numbers of every kind the state holds: PPO, optimizer, curriculum, reward, robot, episode, plan.
-OTHER_NUMBERS = ["ppo.learning_rate=1e-3", "ppo.adam_eps=1e-6", "ppo.max_grad_norm=0.7", "ppo.gamma=0.95",
-                 "ppo.gae_lambda=0.9", "ppo.clip_epsilon=0.3", "ppo.entropy_coef=0.01", "ppo.value_coef=0.5",
-                 "ppo.reward_scale=0.5", "curriculum.advance_success=0.7", "curriculum.min_episodes=7",
-                 "env.reward.goal=3.0", "env.reward.collision=-9.0", "env.robot.v_max=0.8",
-                 "env.episode_steps=80", "env.plan.subgoal_lookahead=1.5"]
+# Every number the training state holds, changed: PPO, optimizer, curriculum, reward (its switches too),
+# robot, episode, plan and the stage table.
+OTHER_NUMBERS = [
+    "ppo.learning_rate=1e-3", "ppo.adam_eps=1e-6", "ppo.max_grad_norm=0.7", "ppo.gamma=0.95", "ppo.gae_lambda=0.9",
+    "ppo.clip_epsilon=0.3", "ppo.entropy_coef=0.01", "ppo.value_coef=0.5", "ppo.reward_scale=0.5",
+    "curriculum.start_stage=2", "curriculum.advance_success=0.7", "curriculum.min_episodes=7",
+    "curriculum.step_back=true", "curriculum.step_back_success=0.5",
+    "env.reward.goal=3.0", "env.reward.collision=-9.0", "env.reward.approach_closer=0.7",
+    "env.reward.approach_farther=0.5", "env.reward.safe_distance=0.25", "env.reward.safe_distance_penalty=-1.0",
+    "env.reward.time_cost=0.01", "env.reward.follow_plan=0.2", "env.reward.follow_plan_distance=0.6",
+    "env.reward.follow_plan_heading=false", "env.reward.follow_plan_heading_points=3",
+    "env.reward.approach_plan=0.3", "env.reward.approach_geodesic=true", "env.reward.abrupt_turn=0.002",
+    "env.reward.gate_near_obstacles=true", "env.reward.gate_margin=0.1",
+    "env.robot.v_min=0.1", "env.robot.v_max=0.8", "env.robot.omega_max=1.5", "env.robot.goal_radius=0.4",
+    "env.robot.dt=0.2", "env.episode_steps=80", "env.plan.subgoal_lookahead=1.5", "env.plan.replan_distance=1.2",
+    "env.stages.map_kind=[1,2,0,1,0,1,0]", "env.stages.size=[120,150,200,200,200,200,200]",
+    "env.stages.known_static=[1,10,10,6,10,6,8]", "env.stages.unknown_static=[1,0,10,6,10,7,16]",
+    "env.stages.dynamic=[1,0,0,0,10,13,16]", "env.stages.dynamic_speed_min=[0.2,0.3,0.3,0.3,0.3,0.3,0.3]",
+    "env.stages.dynamic_speed_max=[0.5,0.6,0.6,0.6,0.6,0.6,0.6]",
+    "env.stages.goal_distance_min=[2.5,3,4,4,4,4,4]", "env.stages.goal_distance_max=[8,11,15,15,15,15,15]",
+    "env.stages.cluster_spread=[0.5,0,0,0,0,0,0]"]
+# Each of these number leaves changes (the episode length changes the pool reserve too); `eval_mode` is set
+# by the evaluation, not by a config.
+NOT_A_CONFIG_NUMBER = {".env_params.eval_mode"}
+
+
+def _changed_numbers(a, b) -> set[str]:
+    """Paths of the leaves where two number trees differ."""
+    return {jax.tree_util.keystr(path) for (path, x), y in zip(jax.tree_util.tree_leaves_with_path(a),
+                                                                  jax.tree_util.tree_leaves(b))
+            if np.any(np.asarray(x) != np.asarray(y))}
 
 
 def test_a_changed_number_reuses_the_compiled_chunk(tiny_program):
@@ -111,16 +136,9 @@ def test_a_changed_number_reuses_the_compiled_chunk(tiny_program):
     keys = jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS))
     other_state = jax.eval_shape(init, keys, jax.eval_shape(lambda k: trainer.build_pools(other_prog, k), keys),
                                  numbers)
-    base = jax.tree_util.tree_leaves_with_path(trainer.init_numbers(prog))
-    changed = {jax.tree_util.keystr(path) for (path, a), b in zip(base, jax.tree_util.tree_leaves(numbers))
-               if np.any(np.asarray(a) != np.asarray(b))}
-    assert changed == {  # every override reached the state's numbers (the episode length two of them)
-        ".optimizer['learning_rate']", ".optimizer['adam_eps']", ".optimizer['max_grad_norm']",
-        *(f".hyper.ppo.{n}" for n in ("gamma", "gae_lambda", "clip_epsilon", "entropy_coef", "value_coef",
-                                       "reward_scale")),
-        ".hyper.curriculum.advance_success", ".hyper.curriculum.min_episodes", ".env_params.reward.goal",
-        ".env_params.reward.collision", ".env_params.robot.v_max", ".env_params.max_steps",
-        ".env_params.pool_reserve", ".env_params.subgoal_lookahead"}
+    base_numbers = trainer.init_numbers(prog)
+    every_leaf = {jax.tree_util.keystr(path) for path, _ in jax.tree_util.tree_leaves_with_path(base_numbers)}
+    assert _changed_numbers(base_numbers, numbers) == every_leaf - NOT_A_CONFIG_NUMBER
     other = trainer.make_chunk(other_prog, other_state).lower(other_state).as_text()
     assert other == chunk.lower(state).as_text()
 
@@ -528,9 +546,9 @@ def test_cpu_device_count_splits_the_default_arenas_evenly():
 
 
 def test_a_changed_number_reuses_the_compiled_init():
-    """The config's numbers are arguments of the jitted init, not constants: the learning rate, PPO and
-    curriculum numbers, reward weights and the episode length change its arguments, not its program (so
-    a run with other numbers finds it in the XLA cache). The pool builder's program does not change either."""
+    """The config's numbers are arguments of the jitted init, not constants: a config that differs from
+    TINY in every number of the state (OTHER_NUMBERS) changes the init's arguments, not its program (so a
+    run with other numbers finds it in the XLA cache). The pool builder's program does not change either."""
     def lowered(args):
         cfg = validate(cli.parse(TrainConfig, [*TINY, *args]).with_env_resolved(), jax.device_count())
         prog = trainer.make_program(cfg)
@@ -542,9 +560,6 @@ def test_a_changed_number_reuses_the_compiled_init():
         return jitted.lower(keys, pools, numbers).as_text(), builder, numbers
 
     base, base_builder, numbers = lowered([])
-    other, other_builder, other_numbers = lowered([
-        "ppo.learning_rate=1e-3", "ppo.clip_epsilon=0.3", "ppo.adam_eps=1e-6", "curriculum.min_episodes=7",
-        "curriculum.advance_success=0.7", "env.reward.goal=3.0", "env.episode_steps=80"])
-    assert float(numbers.optimizer["learning_rate"]) != float(other_numbers.optimizer["learning_rate"])
-    assert int(numbers.env_params.max_steps) == 64 and int(other_numbers.env_params.max_steps) == 80
+    other, other_builder, other_numbers = lowered(OTHER_NUMBERS)
+    assert _changed_numbers(numbers, other_numbers)  # the full set: test_a_changed_number_reuses_the_compiled_chunk
     assert other == base and other_builder == base_builder

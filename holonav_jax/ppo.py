@@ -247,7 +247,7 @@ def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation,
             grads = jax.lax.pmean(grads, axis_name)
         updates, opt = optimizer.update(grads, opt, params)
         params = optax.apply_updates(params, updates)
-        return (params, opt), {"loss": loss, **parts, "grad_norm": optax.global_norm(grads)}
+        return (params, opt), {"loss": loss, **parts, "grad_norm": optax.tree_utils.tree_norm(grads)}
 
     def epoch(carry, epoch_key):
         return jax.lax.scan(minibatch_step, carry, members[jax.random.permutation(epoch_key, cfg.num_minibatches)])

@@ -7,9 +7,9 @@ Two kinds of settings live here:
   jitted code; changing one recompiles.
 * **numbers** (the stage table, reward weights, robot limits, crowd speeds) are copied into `EnvParams`
   (a pytree of arrays, see `env.py`) by `NavEnv.default_params` / `params_with_pool`; changing them
-  does not recompile. The robot's radius and the crowd's dynamics (`CrowdConfig`) are static: the radius
-  sizes the clearance window and the inflation of every level, and the crowd model closes over its
-  constants.
+  does not recompile. The robot's radius and clearance range, the laser (`LaserConfig`) and the crowd's
+  dynamics (`CrowdConfig`) are static: the radius inflates every level, the clearance range sizes the
+  clearance window, the range sizes the laser's tables, and the crowd model closes over its constants.
 
 Sources of the defaults are given next to each field: "paper" = Kästner et al., "arena" = the public
 arena-rosnav code, "chosen" = our choice where both are silent.

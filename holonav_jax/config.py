@@ -270,6 +270,11 @@ def _validate(cfg: EnvConfig) -> None:
     for name in ("safe_distance", "follow_plan_distance", "gate_margin", "time_cost", "abrupt_turn"):
         if not getattr(w, name) >= 0:
             _fail(f"reward.{name}", f"must be >= 0, got {getattr(w, name)}")
+    if not r.clearance_range > 0:
+        _fail("robot.clearance_range", f"must be > 0 m, got {r.clearance_range}")
+    if 2 * cfg.window_cells + 1 > m.size:
+        _fail("robot.clearance_range", f"{r.clearance_range} m needs a window of {2 * cfg.window_cells + 1} "
+              f"cells a side, more than map.size ({m.size} cells)")
     reach = f"robot.clearance_range ({r.clearance_range} m, static: how far the clearance is exact); raise it"
     if not r.radius <= r.clearance_range:
         _fail("robot.radius", f"{r.radius} m exceeds {reach}")

@@ -82,6 +82,8 @@ def test_plan_length_feature_for_agents_three_and_five():
     ({"reward.safe_distance": 0.45}, "reward.safe_distance"),
     ({"reward.gate_near_obstacles": True}, "reward.gate_near_obstacles"),  # the gate is at 0.695 m
     ({"robot.radius": 0.45}, "robot.radius"),
+    ({"robot.clearance_range": 0.0}, "robot.clearance_range"),
+    ({"robot.clearance_range": 10.0}, "robot.clearance_range"),  # a 203-cell window in a 200-cell map
 ])
 def test_bad_plan_settings_fail_at_make(overrides, setting):
     with pytest.raises(ValueError, match=setting):

@@ -326,6 +326,8 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
     progress = None
     unsaved, status, warned_invalid = not resuming, 0, False
     try:
+        if stop.signal_name:  # asked to stop while the pools were built: save without compiling the chunk
+            raise KeyboardInterrupt(stop.signal_name)
         t0 = time.perf_counter()
         chunk = trainer.make_chunk(prog, state).lower(state).compile()
         print(f"[train] compiled the training chunk ({cfg.updates_per_chunk} updates) in "

@@ -35,7 +35,7 @@ def pytest_configure(config):
 # worker (`--dist loadgroup`), so each fixture is built once; the other tests are spread over the workers.
 # The trainer's fixtures and CLI runs form one group: they compile the same training chunk, and run one
 # after another the first compile fills the XLA cache for the rest (side by side, both would compile).
-SHARED_FIXTURES = {"cli_runs": "trainer", "cli_variants": "trainer", "tiny_program": "trainer",
+SHARED_FIXTURES = {"cli_runs": "trainer", "two_devices": "trainer", "tiny_program": "trainer",
                    "cli_out": "evaluation", "network": "network", "pools": "pools", "tiny_rollout": "tiny_rollout"}
 
 

@@ -293,26 +293,104 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
 
 # ------------------------------------------------------------------------------------------ CLI end to end
 @pytest.fixture(scope="module")
-def cli_runs(tmp_path_factory, compile_cache):
-    """A straight 2-chunk run of 2 seeds (the one the stopped-and-resumed and the 2-device runs are compared
-    with)."""
-    root = tmp_path_factory.mktemp("runs")
-    straight = run_cli([*TINY, f"runs_dir={root}", "name=straight", f"total_steps={UPDATES * 256}"], compile_cache)
-    return root, {"straight": straight}
+def reference(tiny_program, tmp_path_factory):
+    """What an uninterrupted run of TINY writes to metrics.csv (without `steps_per_s`), computed in this
+    process: `tiny_program`'s chunk called UPDATES / 2 times from its initial state, each chunk's rows
+    written by the trainer's own `CsvLog`."""
+    prog, _, chunk, first = tiny_program
+    folder = tmp_path_factory.mktemp("reference")
+    log = train.CsvLog(folder / train.METRICS_FILE, train.METRIC_COLUMNS, None)
+    done, (state, metrics) = 0, first
+    while True:
+        log.append(train.metric_rows(prog.cfg, jax.device_get(metrics), done, steps_per_s=0.0))
+        done += prog.cfg.updates_per_chunk
+        if done == UPDATES:
+            return _without_timing(read_metrics(folder))
+        state, metrics = chunk(state)
+
+
+def _saved(run: Path) -> list[int]:
+    return sorted(int(p.name) for p in (run / "checkpoints").glob("[0-9]*"))
 
 
 @pytest.fixture(scope="module")
-def cli_variants(cli_runs, compile_cache):
-    """Beside the runs of `cli_runs`: seed 0 of the straight run alone, on 2 devices."""
-    root, procs = cli_runs
-    two = run_cli([*TINY, f"runs_dir={root}", f"total_steps={UPDATES * 256}", "name=two_devices", "num_seeds=1"],
-                  compile_cache, devices=2)
-    return root, {**procs, "two_devices": two}
+def cli_runs(tmp_path_factory, compile_cache):
+    """One CLI run of TINY (2 seeds, UPDATES updates), made as a user who stops a background job twice would
+    make it: started and stopped by SIGTERM while it builds its pools, resumed and stopped again after its
+    first chunk, resumed to the end. Each step's (exit status, stdout, stderr), and the checkpoints and
+    metric rows it left."""
+    root = tmp_path_factory.mktemp("runs")
+    run = root / "straight"
+    steps = {}
+
+    def record(name, status, out, err):
+        steps[name] = {"status": status, "out": out, "err": err, "saved": _saved(run),
+                       "rows": read_metrics(run) if (run / train.METRICS_FILE).exists() else None}
+
+    record("pools", *_start_and_stop([*TINY, f"runs_dir={root}", "name=straight", "total_steps=100000000",
+                                      "checkpoint_every=1"], compile_cache, "building level pools"))
+    record("chunk", *_start_and_stop([f"resume={run}"], compile_cache, "steps/s"))
+    end = run_cli([f"resume={run}", f"total_steps={UPDATES * 256}"], compile_cache)
+    record("end", end.returncode, end.stdout, end.stderr)
+    return root, steps
+
+
+def _start_and_stop(args, cache, wait_for: str):
+    """Start the trainer as a background job (SIGINT ignored, as a shell's `&` does), send it SIGTERM
+    once a line of its output contains `wait_for`: (exit status, stdout, stderr)."""
+    import signal
+
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1",
+               JAX_COMPILATION_CACHE_DIR=cache, JAX_PLATFORMS="cpu")
+    proc = subprocess.Popen([sys.executable, "-m", "holonav_jax.train", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    seen = []
+    try:
+        for line in proc.stdout:
+            seen.append(line)
+            if wait_for in line:
+                break
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    return proc.returncode, "".join(seen) + out, err
+
+
+def test_sigterm_saves_a_checkpoint_that_resumes_to_the_uninterrupted_result(cli_runs, reference):
+    """`kill` (SIGTERM) stops a run like Ctrl-C: exit 130 after saving the updates done so far, even when
+    the run was started as a background job (SIGINT ignored). Stopped while it builds its pools, a run
+    saves update 0 without compiling its chunk; resumed from there and stopped again after a chunk, with
+    a checkpoint written after every chunk (a signal raising inside orbax's save broke it), it saves the
+    updates done; and it resumes from that checkpoint to the end, with the metrics of an uninterrupted run
+    bit for bit, the resumed updates included (the run's length and checkpoint interval change no
+    number)."""
+    root, steps = cli_runs
+    run = root / "straight"
+    pools, chunk, end = steps["pools"], steps["chunk"], steps["end"]
+    assert pools["status"] == 130, pools["err"][-2000:]
+    assert "interrupted (SIGTERM)" in pools["err"] and "compiled the training chunk" not in pools["out"]
+    assert pools["saved"] == [0] and pools["rows"] == []
+
+    assert chunk["status"] == 130, chunk["err"][-2000:]
+    assert f"resumed {run} at update 0" in chunk["out"] and "interrupted (SIGTERM)" in chunk["err"]
+    last = chunk["saved"][-1]
+    assert last >= 2 and [int(r["update"]) for r in chunk["rows"]][-1] >= last
+    # Stopped after the chunk in flight when the first progress line came (update 4, or 6 if the next
+    # chunk had begun), so the last resume trains some of the run's updates.
+    assert last < UPDATES, f"stopped only at update {last}"
+
+    assert end["status"] == 0, end["err"][-2000:]
+    assert f"resumed {run} at update {last}" in end["out"]
+    # The new length is the run's own now: a plain resume trains to it.
+    assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).total_steps == UPDATES * 256
+    assert _without_timing(read_metrics(run)) == reference
 
 
 def test_cli_writes_config_metrics_checkpoints(cli_runs):
-    root, procs = cli_runs
-    assert procs["straight"].returncode == 0, procs["straight"].stderr[-3000:]
+    root, steps = cli_runs
+    assert steps["end"]["status"] == 0, steps["end"]["err"][-3000:]
     run = root / "straight"
     assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).num_envs == 16
     rows = read_metrics(run)
@@ -322,8 +400,19 @@ def test_cli_writes_config_metrics_checkpoints(cli_runs):
     assert len(rows) == UPDATES * SEEDS and set(train.METRIC_COLUMNS) == set(rows[0])
     for r in rows:
         assert 0.0 <= float(r["success_rate"] or 0) <= 1.0 and np.isfinite(float(r["loss"]))
-    assert (run / "checkpoints" / str(UPDATES)).is_dir()
+        assert float(r["steps_per_s"]) > 0
+    assert _saved(run)[-1] == UPDATES
     assert (run / "stage_history.csv").read_text().splitlines() == ["seed,update,env_steps,from_stage,to_stage"]
+    assert f"done: {UPDATES} updates" in steps["end"]["out"]
+
+
+@pytest.fixture(scope="module")
+def two_devices(tmp_path_factory, compile_cache):
+    """Seed 0 of TINY alone, trained from the start by the CLI on 2 devices: (run folder, process)."""
+    root = tmp_path_factory.mktemp("two")
+    proc = run_cli([*TINY, f"runs_dir={root}", f"total_steps={UPDATES * 256}", "name=two_devices", "num_seeds=1"],
+                   compile_cache, devices=2)
+    return root / "two_devices", proc
 
 
 def _close(a: dict, b: dict, keys, rtol: float) -> bool:
@@ -334,16 +423,16 @@ def _close(a: dict, b: dict, keys, rtol: float) -> bool:
     return True
 
 
-def test_two_devices_give_the_one_device_result(cli_variants):
+def test_two_devices_give_the_one_device_result(two_devices, reference):
     """Seed 0 alone on 2 devices reproduces seed 0 of the 2-seed run on 1 device: the same per-environment
     random streams and (strided) minibatches however the environments are split, and the seed vmap
     changes only the rounding of batched ops. `grad_norm` checks that the gradients are averaged over
-    the devices, not summed (Adam alone would hide a constant factor)."""
-    root, procs = cli_variants
-    for name in ("straight", "two_devices"):
-        assert procs[name].returncode == 0, procs[name].stderr[-3000:]
-    one = [r for r in read_metrics(root / "straight") if int(r["seed"]) == 0]
-    two = read_metrics(root / "two_devices")
+    the devices, not summed (Adam alone would hide a constant factor). This run starts fresh, where the
+    one-device CLI run above is resumed from update 0."""
+    run, proc = two_devices
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    one = [r for r in reference if int(r["seed"]) == 0]
+    two = read_metrics(run)
     for a, b in zip(one, two, strict=True):
         for key in ("update", "episodes", "stage"):
             assert a[key] == b[key]
@@ -352,26 +441,21 @@ def test_two_devices_give_the_one_device_result(cli_variants):
                       1e-3), (a, b)
 
 
-def test_seeds_in_one_program_train_independently(cli_runs):
+def test_seeds_in_one_program_train_independently(reference):
     """`num_seeds=2` (seeds 0 and 1): seed 1 is a run of its own, with its own rows in metrics.csv (seed 0
     is the one-seed run of the test above; the stop-and-resume test restores both from one checkpoint;
     the stage-switch test checks that one seed's switch leaves the other alone)."""
-    root, procs = cli_runs
-    assert procs["straight"].returncode == 0, procs["straight"].stderr[-3000:]
-    rows = read_metrics(root / "straight")
-    by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in (0, 1)}
+    by_seed = {s: [r for r in reference if int(r["seed"]) == s] for s in (0, 1)}
     assert [int(r["update"]) for r in by_seed[1]] == list(range(1, UPDATES + 1))
     assert not all(_close(a, b, ("loss", "mean_return"), 1e-4) for a, b in zip(by_seed[0], by_seed[1]))
-    history = (root / "straight" / "stage_history.csv").read_text().splitlines()
-    assert history[0].startswith("seed,")
 
 
 def test_evaluation_loads_one_seeds_policy_from_the_latest_checkpoint(cli_runs):
     """`evaluate.load_policy("runs/x@1")`: seed 1's network parameters, as a full restore of the run's
     latest training state has them (a partial restore of the parameters alone), and its label."""
     from holonav_jax import checkpoint, evaluate
-    root, procs = cli_runs
-    assert procs["straight"].returncode == 0, procs["straight"].stderr[-3000:]
+    root, steps = cli_runs
+    assert steps["end"]["status"] == 0, steps["end"]["err"][-3000:]
     run = root / "straight"
     policy = evaluate.load_policy(f"{run}@1", lambda agent: evaluate.env_for(agent, 64))
     assert (policy.name, policy.agent) == ("agent 1 (straight, seed 1)", 1)
@@ -394,7 +478,7 @@ def test_existing_run_folder_is_not_overwritten(cli_runs, capsys):
     assert (root / "straight" / "metrics.csv").read_bytes() == before
 
 
-def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_overwritten(cli_runs, tmp_path, compile_cache):
+def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_overwritten(cli_runs, tmp_path, capsys):
     root, _ = cli_runs
     run = tmp_path / "broken"
     shutil.copytree(root / "straight", run)
@@ -402,16 +486,15 @@ def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_overwritten(cli_runs
         if f.is_file() and f.name != "_CHECKPOINT_METADATA" and f.name != "commit_success.txt":
             f.write_bytes(b"garbage")
     before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
-    proc = run_cli([f"resume={run}", f"total_steps={2 * UPDATES * 256}"], compile_cache)
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    assert "cannot be restored" in proc.stderr
+    assert train.main([f"resume={run}", f"total_steps={2 * UPDATES * 256}"]) == 2
+    assert "cannot be restored" in capsys.readouterr().err
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
 
 
-@pytest.mark.xdist_group("trainer")  # after the straight run, whose compiled chunk (the XLA cache) it reuses
+@pytest.mark.xdist_group("trainer")  # after the chunk's first compile (the XLA cache), which it reuses
 def test_non_finite_training_stops_without_saving(tmp_path, capsys):
     # In this process (no signal or device count involved): the learning rate is an argument of the
-    # compiled chunk, so this is the straight run's program.
+    # compiled chunk, so this is TINY's program.
     status = train.main([*TINY, f"runs_dir={tmp_path}", "name=nan", "total_steps=512", "ppo.learning_rate=1e30"])
     err = capsys.readouterr().err
     assert status == 1, err[-2000:]
@@ -419,75 +502,10 @@ def test_non_finite_training_stops_without_saving(tmp_path, capsys):
     assert not list((tmp_path / "nan" / "checkpoints").glob("[0-9]*"))
 
 
-def _start_and_stop(args, cache, wait_for: str, delay_s: float = 0.0):
-    """Start the trainer as a background job (SIGINT ignored, as a shell's `&` does), send it SIGTERM
-    once a line of its output contains `wait_for` (and `delay_s` later): (exit status, stdout, stderr)."""
-    import signal
-    import time
-
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1",
-               JAX_COMPILATION_CACHE_DIR=cache, JAX_PLATFORMS="cpu")
-    proc = subprocess.Popen([sys.executable, "-m", "holonav_jax.train", *args], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
-    seen = []
-    try:
-        for line in proc.stdout:
-            seen.append(line)
-            if wait_for in line:
-                break
-        time.sleep(delay_s)
-        proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=300)
-    finally:
-        proc.kill()
-    return proc.returncode, "".join(seen) + out, err
-
-
-def test_sigterm_saves_a_checkpoint_that_resumes_to_the_uninterrupted_result(cli_runs, tmp_path, compile_cache):
-    """`kill` (SIGTERM) stops a run like Ctrl-C: exit 130 after saving the updates done so far, even when
-    the run was started as a background job (SIGINT ignored). Stopped while it builds its pools (before
-    the first chunk), a run saves update 0; resumed from there and stopped again after a chunk, with a
-    checkpoint written after every chunk (a signal raising inside orbax's save broke it), it saves the
-    updates done; and it resumes from that checkpoint to the end, with the metrics of the straight run
-    bit for bit, the resumed updates included (the run's length and checkpoint interval change no
-    number)."""
-    run = tmp_path / "killed"
-    status, _, err = _start_and_stop([*TINY, f"runs_dir={tmp_path}", "name=killed", "total_steps=100000000",
-                                      "checkpoint_every=1"], compile_cache, "building level pools")
-    assert status == 130, err[-2000:]
-    assert "interrupted (SIGTERM)" in err
-
-    def saved():
-        return sorted(int(p.name) for p in (run / "checkpoints").glob("[0-9]*"))
-
-    assert saved() == [0] and read_metrics(run) == []
-
-    status, out, err = _start_and_stop([f"resume={run}"], compile_cache, "steps/s")
-    assert status == 130, err[-2000:]
-    assert f"resumed {run} at update 0" in out and "interrupted (SIGTERM)" in err
-    last = saved()[-1]
-    assert last >= 2 and [int(r["update"]) for r in read_metrics(run)][-1] >= last
-    # Stopped after the chunk in flight when the first progress line came (update 4, or 6 if the next
-    # chunk had begun), so the resume below trains some of the straight run's updates.
-    assert last < UPDATES, f"stopped only at update {last}"
-
-    resumed = run_cli([f"resume={run}", f"total_steps={UPDATES * 256}"], compile_cache)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert f"resumed {run} at update {last}" in resumed.stdout
-    # The new length is the run's own now: a plain resume trains to it.
-    assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).total_steps == UPDATES * 256
-    rows = read_metrics(run)
-    for seed in range(SEEDS):
-        assert [int(r["update"]) for r in rows if int(r["seed"]) == seed] == list(range(1, UPDATES + 1))
-    root, _ = cli_runs
-    assert _without_timing(rows) == _without_timing(read_metrics(root / "straight"))
-
-
-def test_plots_draw_the_training_figures(cli_variants, tmp_path):
+def test_plots_draw_the_training_figures(cli_runs, two_devices, tmp_path):
     from holonav_jax import plots
-    root, _ = cli_variants
-    assert plots.main([str(root / "straight"), str(root / "two_devices"), "--out", str(tmp_path)]) == 0
+    root, _ = cli_runs
+    assert plots.main([str(root / "straight"), str(two_devices[0]), "--out", str(tmp_path)]) == 0
     for name in ("training_success.png", "training_stage.png", "reward_terms.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert plots.main([str(tmp_path / "missing"), "--out", str(tmp_path)]) == 2

@@ -104,7 +104,7 @@ class PlanConfig:
     search_window: int = 64  # plan points searched for the closest one each step, static
     search_behind: int = 16  # of which this many lie before the previous closest point
     replan_distance: float = 1.0  # m from the plan beyond which it is re-traced from the robot (issue 3)
-    replan_cells_per_step: int = 24  # cells a re-plan traces per step, static; >= subgoal_lookahead / resolution
+    replan_cells_per_step: int = 24  # cells a re-plan traces per step, static; > subgoal_lookahead / resolution + 1.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,22 +125,24 @@ class RewardConfig:
     # With the paper's plain v, driving back and forth along the plan (or circling on it) earns as much
     # as driving to the goal: 12 M-step runs with it spent > 90 % of stage-2 episodes that way (README).
     follow_plan_heading: bool = True
-    follow_plan_heading_points: int = 5  # plan points (0.1 m apart) ahead of the closest one
+    follow_plan_heading_points: int = 5  # plan points (one cell apart, diagonally too) ahead of the closest one
     approach_plan: float = 0.2  # paper: + approach_plan * (decrease of the distance to the plan)
     # Option, off by default (the paper measures the goal distance in a straight line): measure the
     # approach term's distance along the global planner's cost-to-go field on the known map instead, so
     # that driving into a dead end that is closer to the goal in a straight line pays nothing.
     approach_geodesic: bool = False
     abrupt_turn: float = 1e-3  # paper: - abrupt_turn * |omega_t - omega_{t-1}|^4 (1/1000)
-    # arena-rosnav applies the plan and smoothness terms only while the nearest obstacle is farther than
-    # safe_distance + gate_margin; off by default (the paper does not say).
+    # arena-rosnav applies its distance-to-plan and smoothness terms (approach_plan, abrupt_turn here; not
+    # follow_plan) only while the nearest obstacle is farther than safe_distance + gate_margin; off by
+    # default (the paper does not say).
     gate_near_obstacles: bool = False
     gate_margin: float = 0.35  # m, arena-rosnav
 
 
 @dataclasses.dataclass(frozen=True)
 class StageTable:
-    """One column per curriculum stage (paper: 7 stages). Counts follow arena2d's 7-stage file in order."""
+    """One column per curriculum stage (paper: 7 stages), in the order of arena2d's 7-stage file; the
+    contents follow the paper's stage descriptions (DESIGN.md), so the counts are not arena2d's."""
 
     map_kind: tuple[int, ...] = (OUTDOOR, MIXED, OUTDOOR, INDOOR, OUTDOOR, INDOOR, OUTDOOR)
     size: tuple[int, ...] = (100, 150, 200, 200, 200, 200, 200)  # cells per side, paper
@@ -262,10 +264,12 @@ def _validate(cfg: EnvConfig) -> None:
     if not 1 <= pl.replan_cells_per_step <= pl.max_points:
         _fail("plan.replan_cells_per_step", f"must be in 1..plan.max_points ({pl.max_points}), "
               f"got {pl.replan_cells_per_step}")
-    if pl.replan_cells_per_step * m.resolution < pl.subgoal_lookahead:
-        # Otherwise the first step of a re-plan has no plan point as far ahead as the subgoal.
-        _fail("plan.subgoal_lookahead", f"{pl.subgoal_lookahead} m is more than one re-plan step traces "
-              f"(plan.replan_cells_per_step x map.resolution = {pl.replan_cells_per_step * m.resolution:.2f} m)")
+    traced = (pl.replan_cells_per_step - 1) * m.resolution  # m spanned by one re-plan step's points, at least
+    if traced < pl.subgoal_lookahead + m.resolution / 2:
+        # Otherwise the first step of a re-plan has no plan point as far ahead as the subgoal (whose search
+        # then falls back to the goal); half a cell of margin, so that float rounding cannot decide it.
+        _fail("plan.subgoal_lookahead", f"{pl.subgoal_lookahead} m is more than one re-plan step traces, less "
+              f"half a cell ((plan.replan_cells_per_step - 1) x map.resolution = {traced:.2f} m)")
     w = cfg.reward
     for name in ("safe_distance", "follow_plan_distance", "gate_margin", "time_cost", "abrupt_turn"):
         if not getattr(w, name) >= 0:
@@ -326,8 +330,17 @@ def _validate(cfg: EnvConfig) -> None:
               f"{m.obstacle_radius_min}, {m.obstacle_radius_max}")
     if not 0 < cr.radius_min <= cr.radius_max:
         _fail("crowd.radius_min", f"need 0 < radius_min <= radius_max, got {cr.radius_min}, {cr.radius_max}")
-    if cr.radius_max >= m.spawn_clearance:
-        _fail("map.spawn_clearance", f"must exceed crowd.radius_max ({cr.radius_max}), got {m.spawn_clearance}")
+    crowd_margin = m.resolution * math.sqrt(0.5)  # the crowd's clearance is a cell centre's, less half a diagonal
+    if not m.spawn_clearance - crowd_margin > cr.radius_max:
+        # Otherwise the largest members would read themselves blocked at their spawn points and never move.
+        _fail("map.spawn_clearance", f"must exceed crowd.radius_max ({cr.radius_max}) + half a cell diagonal "
+              f"({crowd_margin:.3f} m), got {m.spawn_clearance}")
+    start_offset = m.start_jitter * m.resolution * math.sqrt(2.0)  # the largest sub-cell offset of a start
+    if not m.spawn_margin >= start_offset:
+        # Start cells are chosen with spawn_margin of clearance beyond the robot's radius at their centre.
+        _fail("map.spawn_margin", f"must be >= the start's largest offset from its cell centre, map.start_jitter "
+              f"x map.resolution x sqrt 2 = {start_offset:.3f} m, or a start may touch an obstacle; got "
+              f"{m.spawn_margin}")
     if cr.max_dynamic > m.num_spawn_points:
         _fail("crowd.max_dynamic", f"{cr.max_dynamic} exceeds map.num_spawn_points ({m.num_spawn_points})")
     if m.door_width <= 2 * r.radius + 2 * m.resolution:

@@ -40,7 +40,8 @@ def spawn(key: jax.Array, cfg: CrowdConfig, spawn_points: jax.Array, count: jax.
           speed_max: jax.Array) -> CrowdState:
     """`count` members (of `cfg.max_dynamic` slots) on distinct entries of `spawn_points` (f32[P, 2], P >=
     max_dynamic; the level pool draws them independently, free and away from the robot's start, so two
-    entries can lie close together and members can start overlapping; the social force parts them)."""
+    entries can lie close together and members can start overlapping; their repulsion parts them unless
+    they start on the very same point, where it has no direction and only their diverging targets do)."""
     m, p = cfg.max_dynamic, spawn_points.shape[0]
     s = hashrng.seed(key)
     member = jnp.arange(m)

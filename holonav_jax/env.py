@@ -362,8 +362,9 @@ class NavEnv:
             "laser_iterations": laser_iters,
             "replanned": replanned,
             # m from the robot centre to the nearest obstacle, at the attempted pose (before a refused move
-            # is undone); static obstacles count up to robot.clearance_range (0.4 m by default) and read
-            # that cap when farther, since the reward terms need no more.
+            # is undone); static obstacles count up to (window_cells - 1) x resolution, robot.clearance_range
+            # rounded up to whole cells (0.4 m by default), and read that cap when farther, since the reward
+            # terms need no more.
             "clearance": jnp.minimum(static_clear, crowd_clear),
             "collisions": next_state.collisions,
         }

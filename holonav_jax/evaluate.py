@@ -91,9 +91,10 @@ def env_for(agent: int, max_steps: int):
 
 
 def split_run_seed(name: str) -> tuple[Path, int | None]:
-    """`runs/x@3` -> (runs/x, 3); `runs/x` -> (runs/x, None): the run's first seed."""
+    """`runs/x@3` -> (runs/x, 3); `runs/x` -> (runs/x, None): the run's first seed. A folder that exists
+    is a folder, even with an @ in its path."""
     folder, at, seed = name.rpartition("@")
-    if not at:
+    if not at or Path(name).is_dir():
         return Path(name), None
     try:
         return Path(folder), int(seed)
@@ -188,7 +189,8 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
 # ------------------------------------------------------------------------------------------ episodes
 class Record(NamedTuple):
     """Per step (leading axes [T, E]) of every episode, after the step (the clearance: the environment's
-    `info["clearance"]`, at the pose the step attempted, and capped at 0.4 m for static obstacles)."""
+    `info["clearance"]`, at the pose the step attempted, and capped for static obstacles at
+    `robot.clearance_range` rounded up to whole cells: 0.4 m by default)"""
 
     position: Any  # f32[T, E, 2]
     speed: Any  # f32[T, E] executed linear velocity

@@ -76,7 +76,8 @@ def reward_terms(w: RewardParams, prev_goal_distance: jax.Array, goal_distance: 
         "collision": jnp.where(collision, w.collision, 0.0),
         "approach": factor * progress,
         "safe_distance": jnp.where(nearest_obstacle < w.safe_distance, w.safe_distance_penalty, 0.0),
-        "follow_plan": jnp.where(gate & (plan_distance < w.follow_plan_distance),
+        # (arena-rosnav gates its distance-to-plan and smoothness terms, not the follow-plan one)
+        "follow_plan": jnp.where(plan_distance < w.follow_plan_distance,
                                  w.follow_plan * velocity[0] * jnp.where(w.follow_plan_heading, plan_alignment, 1.0),
                                  0.0),
         "approach_plan": jnp.where(gate & (towards_plan > 0), w.approach_plan * towards_plan, 0.0),

@@ -29,11 +29,18 @@ def clip_action(action: jax.Array, limits: RobotLimits) -> jax.Array:
                       jnp.clip(action[1], -limits.omega_max, limits.omega_max)])
 
 
+# Turn per step (rad) below which `integrate` moves along the chord at the mid heading: there the arc
+# formula's differences of sines cancel in float32 (centimetres wrong at 1e-5 rad), while the chord's
+# relative error, (omega dt)^2 / 24, is below float32's resolution.
+STRAIGHT_TURN_RAD = 1e-3
+
+
 def integrate(pose: jax.Array, action: jax.Array, dt: jax.Array) -> jax.Array:
-    """Pose after driving `action = (v, omega)` for `dt` seconds, integrated exactly (an arc)."""
+    """Pose `[x m, y m, heading rad]` after driving `action = (v m/s, omega rad/s)` for `dt` seconds along
+    the exact arc (to float32 precision, at any omega)."""
     x, y, th = pose[0], pose[1], pose[2]
     v, w = action[0], action[1]
-    turning = jnp.abs(w) > 1e-6
+    turning = jnp.abs(w * dt) > STRAIGHT_TURN_RAD
     w_safe = jnp.where(turning, w, 1.0)
     th_new = th + w * dt
     arc_x = v / w_safe * (jnp.sin(th_new) - jnp.sin(th))

@@ -328,13 +328,14 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
     try:
         if stop.signal_name:  # asked to stop while the pools were built: save without compiling the chunk
             raise KeyboardInterrupt(stop.signal_name)
-        t0 = time.perf_counter()
-        chunk = trainer.make_chunk(prog, state).lower(state).compile()
-        print(f"[train] compiled the training chunk ({cfg.updates_per_chunk} updates) in "
-              f"{time.perf_counter() - t0:.1f} s", flush=True)
         steps_per_chunk = cfg.updates_per_chunk * cfg.steps_per_update
-        progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update,
-                            quiet=not primary)
+        if done_updates < cfg.num_updates:  # (a finished run resumed has nothing to train or compile)
+            t0 = time.perf_counter()
+            chunk = trainer.make_chunk(prog, state).lower(state).compile()
+            print(f"[train] compiled the training chunk ({cfg.updates_per_chunk} updates) in "
+                  f"{time.perf_counter() - t0:.1f} s", flush=True)
+            progress = Progress(cfg, done_updates * cfg.steps_per_update, cfg.num_updates * cfg.steps_per_update,
+                                quiet=not primary)
         chunks_since_save = 0
         while done_updates < cfg.num_updates:
             if stop.signal_name:

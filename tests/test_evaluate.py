@@ -146,6 +146,10 @@ def test_a_seed_the_run_did_not_train_exits_2(suffix, message, capsys, tmp_path)
     (run / "checkpoints").mkdir(parents=True)
     (run / "config.yaml").write_text(cli.to_yaml(TrainConfig(seed=3, num_seeds=2)))
     assert evaluate.split_run_seed(f"{run}@4") == (run, 4)
+    at_in_path = tmp_path / "user@host" / "run"
+    at_in_path.mkdir(parents=True)
+    assert evaluate.split_run_seed(str(at_in_path)) == (at_in_path, None)  # an existing folder is a folder
+    assert evaluate.split_run_seed(f"{at_in_path}@1") == (at_in_path, 1)
     evaluate.check_planner(f"{run}@4")  # a seed it trained passes
     assert evaluate.main([f"planners={run}{suffix}", f"out={tmp_path / 'x'}"]) == 2
     err = capsys.readouterr().err

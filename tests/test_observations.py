@@ -76,6 +76,12 @@ def test_plan_length_feature_for_agents_three_and_five():
     ({"plan.replan_distance": 0.0}, "plan.replan_distance"),
     ({"plan.replan_cells_per_step": 0}, "plan.replan_cells_per_step"),
     ({"plan.subgoal_lookahead": 3.0}, "plan.subgoal_lookahead"),  # > 24 cells of one re-plan step
+    # 21 points span exactly 2.0 m (20 cells), which float rounding may leave short of the 2 m subgoal.
+    ({"plan.replan_cells_per_step": 21}, "plan.subgoal_lookahead"),
+    # Less than crowd.radius_max (0.4) + half a cell diagonal (0.071): members could never leave their spawn.
+    ({"map.spawn_clearance": 0.45}, "map.spawn_clearance"),
+    # Below the start's largest offset from its cell centre (0.45 cells x 0.1 m x sqrt 2 = 0.064 m).
+    ({"map.spawn_margin": 0.05}, "map.spawn_margin"),
     ({"crowd.wall_range": 0.0}, "crowd.wall_range"),
     ({"reward.safe_distance": -0.1}, "reward.safe_distance"),
     # Beyond the static clearance range (0.4 m) the clearance the reward terms read is capped.

@@ -26,6 +26,23 @@ def test_straight_and_arc_integration():
     np.testing.assert_allclose(pose, [1.0, 1.0, math.pi / 2], atol=1e-5)
 
 
+def test_integration_matches_the_exact_arc_at_every_turn_rate():
+    """Against the arc in float64, for turn rates from 1e-7 to 3 rad/s: near straight the float32 arc
+    formula cancels (4 cm wrong at 2e-6 rad/s before the chord rule took that range)."""
+    rng = np.random.default_rng(0)
+    rates = np.concatenate([np.logspace(-7, np.log10(3.0), 60), -np.logspace(-7, np.log10(3.0), 60)])
+    for w in rates:
+        x, y, th = rng.uniform(0.0, 20.0), rng.uniform(0.0, 20.0), rng.uniform(-math.pi, math.pi)
+        v, dt = rng.uniform(0.1, 1.0), 0.1
+        got = np.asarray(robot.integrate(jnp.array([x, y, th], jnp.float32), jnp.array([v, w], jnp.float32),
+                                         jnp.float32(dt)), np.float64)
+        # The exact arc (float64), the chord of length 2 v / w sin(w dt / 2) at the mid heading.
+        w64 = float(np.float32(w))
+        chord = 2.0 * v / w64 * math.sin(w64 * dt / 2.0)
+        want = [x + chord * math.cos(th + w64 * dt / 2.0), y + chord * math.sin(th + w64 * dt / 2.0)]
+        np.testing.assert_allclose(got[:2], want, atol=1e-5, err_msg=f"omega {w}")
+
+
 def test_heading_wraps_to_minus_pi_pi():
     pose = robot.integrate(jnp.array([0.0, 0.0, 3.1]), jnp.array([0.0, 2.0]), 0.1)
     assert -math.pi <= float(pose[2]) < math.pi
@@ -111,14 +128,16 @@ def test_abrupt_angular_change_penalty():
     assert terms(omega=0.7, prev_omega=0.7)["abrupt_turn"] == 0.0
 
 
-def test_arena_gating_switches_plan_and_smoothness_terms_off_near_obstacles():
+def test_arena_gating_switches_plan_distance_and_smoothness_terms_off_near_obstacles():
+    """As arena-rosnav's gating: distance to the plan and abrupt turns, not following the plan."""
     gated = W._replace(gate_near_obstacles=jnp.bool_(True))
     near = terms(w=gated, nearest=0.6, plan=0.1, v=1.0, prev_plan=0.3, omega=1.0)  # 0.6 < 0.345 + 0.35
-    assert near["follow_plan"] == near["approach_plan"] == near["abrupt_turn"] == 0.0
+    assert near["approach_plan"] == near["abrupt_turn"] == 0.0
     far = terms(w=gated, nearest=0.8, plan=0.1, v=1.0, prev_plan=0.3, omega=1.0)
-    assert far["follow_plan"] > 0 and far["approach_plan"] > 0 and far["abrupt_turn"] < 0
+    assert far["approach_plan"] == pytest.approx(0.2 * 0.2) and far["abrupt_turn"] < 0
     ungated = terms(nearest=0.6, plan=0.1, v=1.0, prev_plan=0.3, omega=1.0)
-    assert ungated["follow_plan"] > 0
+    assert near["follow_plan"] == far["follow_plan"] == ungated["follow_plan"] > 0
+    assert ungated["approach_plan"] == far["approach_plan"] and ungated["abrupt_turn"] == far["abrupt_turn"]
 
 
 def test_polar_goal():

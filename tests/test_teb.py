@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from holonav_jax.baselines import teb
+from holonav_jax.baselines import common, teb
 
 
 def test_penalties_follow_teb_definitions():
@@ -30,3 +31,15 @@ def test_bilinear_is_exact_on_a_linear_field_and_matches_cell_centres():
     centre = np.array([[(7 + 0.5) * res, (4 + 0.5) * res]], np.float32)
     np.testing.assert_allclose(np.asarray(teb.bilinear(jnp.asarray(field, jnp.float32), centre, res)),
                                [field[4, 7]], atol=1e-5)
+
+
+def test_known_distance_of_a_map_without_obstacles_is_finite_and_so_is_its_gradient():
+    """A known grid with no occupied cell: the distance transform reads inf, which would turn TEB's
+    gradients through the field into NaN (0 * inf) and freeze its band."""
+    known = jnp.zeros((1, 10, 10), bool)
+    walls = jnp.zeros((1, 10, 10), bool).at[0, 0, :].set(True)
+    field = np.asarray(common._known_distances(jnp.concatenate([known, walls]), 0.1))
+    assert np.all(field[0] == common.NO_KNOWN_OBSTACLE_M)
+    np.testing.assert_allclose(field[1, 5, 3], 0.45, atol=1e-6)  # 4.5 cells above the wall row's edge
+    grad = jax.jacfwd(lambda xy: teb.bilinear(jnp.asarray(field[0]), xy, 0.1))(jnp.array([0.43, 0.57]))
+    assert np.all(np.isfinite(np.asarray(grad)))

@@ -491,6 +491,18 @@ def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_overwritten(cli_runs
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
 
 
+def test_resuming_a_finished_run_trains_and_compiles_nothing(cli_runs, tmp_path, capsys):
+    root, _ = cli_runs
+    run = tmp_path / "finished"
+    shutil.copytree(root / "straight", run)
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    assert train.main([f"resume={run}"]) == 0
+    out = capsys.readouterr().out
+    assert f"resumed {run} at update {UPDATES}" in out and f"done: {UPDATES} updates" in out
+    assert "compiled the training chunk" not in out
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+
+
 @pytest.mark.xdist_group("trainer")  # after the chunk's first compile (the XLA cache), which it reuses
 def test_non_finite_training_stops_without_saving(tmp_path, capsys):
     # In this process (no signal or device count involved): the learning rate is an argument of the

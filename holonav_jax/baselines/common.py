@@ -7,6 +7,7 @@ and the local goal on it. `obstacle_distance` gives the clearance of any set of 
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -22,12 +23,24 @@ class Context(NamedTuple):
     """Per-scenario data a classic planner may use: the known maps' distance fields."""
 
     known_distance: jax.Array  # f32[P, H, W] m from each cell centre to the nearest *known* obstacle
+    # (NO_KNOWN_OBSTACLE_M where a level has none)
+
+
+# Known-map distance (m) of a level without known obstacles, where the transform reads inf: finite, so that
+# gradients through the field (TEB's) stay finite; far beyond any sensor or planning distance.
+NO_KNOWN_OBSTACLE_M = 1e3
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _known_distances(known: jax.Array, resolution: float) -> jax.Array:
+    field = jax.lax.map(lambda k: maps.distance_transform(k, resolution), known)
+    return jnp.minimum(field, NO_KNOWN_OBSTACLE_M)
 
 
 def prepare(env: NavEnv, params: EnvParams) -> Context:
-    """Once per scenario: the distance transform of every level's known grid."""
-    res = env.config.map.resolution
-    return Context(known_distance=jax.lax.map(lambda k: maps.distance_transform(k, res), params.pool.levels.known))
+    """Once per scenario: the distance transform of every level's known grid (one compiled program per
+    pool shape, shared by the planners)."""
+    return Context(known_distance=_known_distances(params.pool.levels.known, env.config.map.resolution))
 
 
 class LocalView(NamedTuple):

@@ -1,7 +1,8 @@
 """DWA with ROS `dwa_local_planner` semantics, jitted and vmappable.
 
 Per control step: the dynamic window (current velocity +- acceleration limit x control period, inside
-the velocity limits), a grid of `vx_samples x vth_samples` (v, omega) samples, constant-velocity arcs over
+the velocity limits), a grid of `(vx_samples + 1) x (vth_samples + 1)` (v, omega) samples (each
+window's even grid plus 0 when the window spans it, as ROS does), constant-velocity arcs over
 `sim_time`, and per sample the cost
 
     path_distance_bias * (distance of the arc's end to the global plan, m)            (path)
@@ -64,6 +65,16 @@ class DWAState(NamedTuple):
     pass
 
 
+def window_samples(lo: jax.Array, hi: jax.Array, num: int) -> jax.Array:
+    """f32[num + 1]: `num` evenly spaced velocities from `lo` to `hi`, and 0 clipped to [lo, hi].
+
+    ROS's velocity iterator adds 0 when the window spans it, so that DWA can drive straight and stop; an
+    even grid around 0 skips it. When the window does not span 0 the extra sample repeats an end one (a
+    duplicate candidate, which changes no choice).
+    """
+    return jnp.append(lo + (hi - lo) * jnp.linspace(0.0, 1.0, num), jnp.clip(0.0, lo, hi))
+
+
 def make(env: NavEnv, cfg: DWAConfig = DWAConfig()):
     """(prepare, init, act) of the DWA planner for `env` (see `evaluate.Policy`)."""
     robot = env.config.robot
@@ -80,8 +91,8 @@ def make(env: NavEnv, cfg: DWAConfig = DWAConfig()):
         v_hi = jnp.minimum(robot.v_max, v0 + cfg.acc_lim_x * dt)
         w_lo = jnp.maximum(-robot.omega_max, w0 - cfg.acc_lim_theta * dt)
         w_hi = jnp.minimum(robot.omega_max, w0 + cfg.acc_lim_theta * dt)
-        vs = v_lo + (v_hi - v_lo) * jnp.linspace(0.0, 1.0, cfg.vx_samples)
-        ws = w_lo + (w_hi - w_lo) * jnp.linspace(0.0, 1.0, cfg.vth_samples)
+        vs = window_samples(v_lo, v_hi, cfg.vx_samples)
+        ws = window_samples(w_lo, w_hi, cfg.vth_samples)
         v, w = (a.reshape(-1) for a in jnp.meshgrid(vs, ws, indexing="ij"))
         times = cfg.sim_time * jnp.arange(1, cfg.sim_points + 1) / cfg.sim_points
         points = common.arcs(state.pose, v, w, times)  # [K, T, 2]

@@ -33,7 +33,7 @@ from holonav_jax import (
     rewards,
     robot,
 )
-from holonav_jax.config import EnvConfig
+from holonav_jax.config import NUM_STAGES, EnvConfig
 from holonav_jax.crowd import CrowdState
 from holonav_jax.level_pool import LevelPool
 from holonav_jax.rewards import RewardParams
@@ -113,6 +113,38 @@ class NavEnv:
         key = jax.random.PRNGKey(cfg.pool_seed) if key is None else key
         pool = pool_builder(cfg)(key, stage_table(cfg), jnp.int32(cfg.stage))
         check_pool(pool, cfg.stage, cfg)
+        return self.params_with_pool(pool)
+
+    def params_on_map(self, known, occupied=None, key: jax.Array | None = None, stage: int | None = None) -> EnvParams:
+        """Parameters with a pool of `pool_size` levels on one fixed map, each with its own start, goal and
+        crowd spawns (drawn as for stage `stage`, default the config's: its goal distances and crowd; the
+        map replaces its map kind and obstacles).
+
+        `known` (bool[map.size, map.size], True = occupied, row 0 at y = 0) is what the global planner is
+        given; `occupied` (default `known`) is what the laser sees, so obstacles in it but not in `known`
+        are unknown ones. `ros_map.fit` makes a ROS map_server map into such a grid.
+        """
+        cfg = self.config
+        size = (cfg.map.size, cfg.map.size)
+        known = np.asarray(known, bool)
+        occupied = known if occupied is None else np.asarray(occupied, bool)
+        for name, grid in (("known", known), ("occupied", occupied)):
+            if grid.shape != size:
+                raise ValueError(f"params_on_map: {name} has shape {grid.shape}, map.size needs {size}")
+        if np.any(known & ~occupied):
+            raise ValueError("params_on_map: every known obstacle must be occupied too (known ⊆ occupied)")
+        stage = cfg.stage if stage is None else stage
+        if not 1 <= stage <= NUM_STAGES:
+            raise ValueError(f"params_on_map: stage must be in 1..{NUM_STAGES}, got {stage}")
+        key = jax.random.PRNGKey(cfg.pool_seed) if key is None else key
+        grids = maps.Grids(known=jnp.asarray(known), occupied=jnp.asarray(occupied))
+        pool = _map_pool_builder(cfg)(key, stage_table(cfg), jnp.int32(stage), grids)
+        invalid = int(jnp.sum(~pool.levels.valid))
+        if invalid:
+            raise RuntimeError(f"params_on_map: for {invalid} of {cfg.pool_size} levels no free start at stage "
+                               f"{stage}'s goal distances reached its goal on this map within "
+                               f"{cfg.map.max_generation_attempts} attempts (a map with too little room, or "
+                               "stages.goal_distance_min/max beyond it?)")
         return self.params_with_pool(pool)
 
     def params_with_pool(self, pool: LevelPool) -> EnvParams:
@@ -387,6 +419,12 @@ def pool_builder(cfg: EnvConfig):
     constant-fold map generation), so every stage, stage table and seed shares one compiled program, and
     configs that differ only outside the level (agent, rewards) share it through the XLA cache."""
     return jax.jit(lambda key, stages, stage: level_pool.build_pool(key, cfg, stages, stage))
+
+
+@functools.lru_cache(maxsize=None)
+def _map_pool_builder(cfg: EnvConfig):
+    """The compiled builder of `NavEnv.params_on_map`: `(key, stage table, stage, grids) -> LevelPool`."""
+    return jax.jit(lambda key, stages, stage, grids: level_pool.build_pool(key, cfg, stages, stage, grids))
 
 
 @functools.lru_cache(maxsize=None)

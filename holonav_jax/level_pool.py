@@ -62,11 +62,13 @@ def _cell_centre(r, c, resolution):
     return jnp.stack([(c + 0.5) * resolution, (r + 0.5) * resolution], axis=-1).astype(jnp.float32)
 
 
-def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow) -> Level:
-    """One try at a level; `valid` says whether a start at the wanted distance reaches the goal."""
+def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow, grids: maps.Grids | None) -> Level:
+    """One try at a level, on `grids` or (None) on freshly generated ones; `valid` says whether a start
+    at the wanted distance reaches the goal."""
     res = cfg.map.resolution
     k_grid, k_goal, k_start, k_jitter, k_heading, k_spawn = jax.random.split(key, 6)
-    grids = maps.generate_grids(k_grid, cfg.map, row)
+    if grids is None:
+        grids = maps.generate_grids(k_grid, cfg.map, row)
     distance = maps.distance_transform(grids.occupied, res)
     radius = cfg.robot.radius
     spawn_ok = distance > radius + cfg.map.spawn_margin
@@ -101,9 +103,12 @@ def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow) -> Level:
                  plan_field=field, stage=jnp.int32(0), valid=jnp.any(start_ok) & (plan_length > 0))
 
 
-def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array) -> Level:
+def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array,
+                   grids: maps.Grids | None = None) -> Level:
     """A random level of `stage` (jittable). Redrawn up to `map.max_generation_attempts` times until
-    its start reaches its goal; `valid` is False only if every attempt failed (callers check it)."""
+    its start reaches its goal; `valid` is False only if every attempt failed (callers check it). With
+    `grids` (a fixed map), only the start, goal and crowd spawns are drawn, the stage giving the goal
+    distances (its map kind and obstacle counts are unused)."""
     row = stage_row(stages, stage)
 
     def cond(carry):
@@ -112,12 +117,12 @@ def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage:
 
     def body(carry):
         attempt, _ = carry
-        return attempt + 1, _attempt(jax.random.fold_in(key, attempt), cfg, row)
+        return attempt + 1, _attempt(jax.random.fold_in(key, attempt), cfg, row, grids)
 
     # One traced attempt, inside the loop (a first attempt outside it would be compiled a second time);
     # the loop starts from a placeholder level that the first iteration always replaces.
     placeholder = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
-                                         jax.eval_shape(lambda k: _attempt(k, cfg, row), key))
+                                         jax.eval_shape(lambda k: _attempt(k, cfg, row, grids), key))
     _, level = jax.lax.while_loop(cond, body, (jnp.int32(0), placeholder))
     return level._replace(stage=jnp.asarray(stage, jnp.int32))
 
@@ -126,16 +131,20 @@ def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage:
 GENERATION_BATCH = 8
 
 
-def generate_levels(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array, count: int) -> Level:
-    """`count` levels of `stage`, stacked (jittable)."""
+def generate_levels(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array, count: int,
+                    grids: maps.Grids | None = None) -> Level:
+    """`count` levels of `stage` (on `grids`, if given), stacked (jittable)."""
     keys = jax.random.split(key, count)
-    return jax.lax.map(lambda k: generate_level(k, cfg, stages, stage), keys,
+    return jax.lax.map(lambda k: generate_level(k, cfg, stages, stage, grids), keys,
                        batch_size=min(count, GENERATION_BATCH))
 
 
-def build_pool(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array) -> LevelPool:
-    """A full pool of `cfg.pool_size` fresh levels of `stage` (jittable: a stage switch calls it)."""
-    return LevelPool(levels=generate_levels(key, cfg, stages, stage, cfg.pool_size), cursor=jnp.int32(0))
+def build_pool(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array,
+               grids: maps.Grids | None = None) -> LevelPool:
+    """A full pool of `cfg.pool_size` fresh levels of `stage` (jittable: a stage switch calls it); with
+    `grids`, every level on that one map (`maps.Grids` of `map.size` cells a side), each with its own
+    start, goal and crowd spawns."""
+    return LevelPool(levels=generate_levels(key, cfg, stages, stage, cfg.pool_size, grids), cursor=jnp.int32(0))
 
 
 def replace_levels(pool: LevelPool, keys: jax.Array, count: jax.Array, first_slot: jax.Array, cfg: EnvConfig,

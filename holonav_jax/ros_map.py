@@ -1,0 +1,157 @@
+"""ROS map_server maps (a PGM image + a YAML file) to and from this project's occupancy grids.
+
+The reading follows ROS 1 map_server's `trinary` mode: a pixel's occupancy is `(255 - p) / 255` (`p / 255`
+with `negate: 1`); above `occupied_thresh` the cell is occupied, below `free_thresh` free, in between
+unknown. The image's first row is the map's top edge, so rows are flipped: row 0 of the returned grid
+is the row at the map origin's y, as everywhere in this project (DESIGN.md conventions). Writing follows
+map_saver: occupied 0, free 254, unknown 205, thresholds 0.65 / 0.196. Plain numpy, not jitted: maps are
+read once, before anything is compiled.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import yaml
+
+# map_saver's pixel values and thresholds (ROS 1 map_server, map_saver.cpp).
+SAVED_OCCUPIED, SAVED_FREE, SAVED_UNKNOWN = 0, 254, 205
+SAVED_OCCUPIED_THRESH, SAVED_FREE_THRESH = 0.65, 0.196
+
+
+class MapFileError(ValueError):
+    """A map file that cannot be read; the message names the file and what is wrong."""
+
+
+class RosMap(NamedTuple):
+    occupied: np.ndarray  # bool[H, W], True = occupied, row 0 at the origin's y (flipped from the image)
+    unknown: np.ndarray  # bool[H, W]: between the thresholds (neither free nor occupied)
+    resolution: float  # m per cell
+    origin: tuple[float, float, float]  # (x m, y m, yaw rad) of the lower-left corner of cell (0, 0)
+
+
+def read_pgm(path: Path) -> np.ndarray:
+    """uint8[H, W] pixels (scaled to 0..255) of a binary (P5) or plain (P2) PGM file, first row at the top."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as err:
+        raise MapFileError(f"{path}: cannot read the map's image ({err.strerror})") from None
+    if data[:2] not in (b"P5", b"P2"):
+        raise MapFileError(f"{path}: not a PGM image (it starts with {data[:8]!r}; only P5 and P2 PGM are read: "
+                           "convert other formats, e.g. PNG, to PGM first)")
+    tokens, pos = [], 0
+    while len(tokens) < 4:  # magic, width, height, maxval; '#' starts a comment to the end of the line
+        while pos < len(data) and data[pos:pos + 1].isspace():
+            pos += 1
+        if data[pos:pos + 1] == b"#":
+            pos = data.find(b"\n", pos) + 1 or len(data)
+            continue
+        end = pos
+        while end < len(data) and not data[end:end + 1].isspace() and data[end:end + 1] != b"#":
+            end += 1
+        if end == pos:
+            raise MapFileError(f"{path}: the PGM header ends early")
+        tokens.append(data[pos:end])
+        pos = end
+    magic = tokens[0]
+    try:
+        width, height, maxval = (int(t) for t in tokens[1:])
+    except ValueError:
+        raise MapFileError(f"{path}: the PGM header's width, height and maxval must be integers") from None
+    if width < 1 or height < 1 or not 1 <= maxval <= 65535:
+        raise MapFileError(f"{path}: PGM size {width} x {height}, maxval {maxval} out of range")
+    dtype = np.dtype(np.uint8) if maxval < 256 else np.dtype(">u2")  # 16-bit PGM is big-endian
+    count = width * height
+    short = MapFileError(f"{path}: the PGM holds fewer than {width} x {height} pixels")
+    if magic == b"P5":
+        body = data[pos + 1:]  # exactly one whitespace character follows maxval
+        if len(body) < count * dtype.itemsize:
+            raise short
+        pixels = np.frombuffer(body, dtype, count=count).astype(np.int64)
+    else:
+        values = data[pos:].split()
+        if len(values) < count:
+            raise short
+        pixels = np.array([int(v) for v in values[:count]], np.int64)
+    pixels = pixels.reshape(height, width)
+    if maxval != 255:  # map_server reads 8-bit values: scale to 0..255
+        pixels = np.round(pixels * 255.0 / maxval)
+    return pixels.astype(np.uint8)
+
+
+def load(yaml_path: str | Path) -> RosMap:
+    """The map described by a map_server YAML file (its `image` relative to the YAML's folder)."""
+    yaml_path = Path(yaml_path)
+    try:
+        meta = yaml.safe_load(yaml_path.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise MapFileError(f"{yaml_path}: cannot read the map's YAML ({err})") from None
+    if not isinstance(meta, dict):
+        raise MapFileError(f"{yaml_path}: expected a mapping with image, resolution, origin, ...")
+    missing = [k for k in ("image", "resolution", "origin", "occupied_thresh", "free_thresh") if k not in meta]
+    if missing:
+        raise MapFileError(f"{yaml_path}: missing {', '.join(missing)}")
+    mode = meta.get("mode", "trinary")
+    if mode != "trinary":
+        raise MapFileError(f"{yaml_path}: mode {mode!r}: only map_server's default 'trinary' mode is read")
+    resolution = float(meta["resolution"])
+    occupied_thresh, free_thresh = float(meta["occupied_thresh"]), float(meta["free_thresh"])
+    if not resolution > 0:
+        raise MapFileError(f"{yaml_path}: resolution must be > 0 m, got {resolution}")
+    if not 0 <= free_thresh <= occupied_thresh <= 1:
+        raise MapFileError(f"{yaml_path}: need 0 <= free_thresh <= occupied_thresh <= 1, got {free_thresh}, "
+                           f"{occupied_thresh}")
+    origin = meta["origin"]
+    if not (isinstance(origin, list) and len(origin) == 3):
+        raise MapFileError(f"{yaml_path}: origin must be [x, y, yaw], got {origin!r}")
+    pixels = read_pgm(yaml_path.parent / str(meta["image"])).astype(np.float64)
+    occupancy = pixels / 255.0 if int(meta.get("negate", 0)) else (255.0 - pixels) / 255.0
+    occupied = occupancy > occupied_thresh
+    unknown = ~occupied & ~(occupancy < free_thresh)
+    return RosMap(occupied=np.flipud(occupied), unknown=np.flipud(unknown), resolution=resolution,
+                  origin=tuple(float(v) for v in origin))
+
+
+def fit(m: RosMap, size: int, resolution: float, unknown_is_occupied: bool = True) -> np.ndarray:
+    """bool[size, size]: the map's occupied cells (and its unknown ones, unless `unknown_is_occupied` is
+    False) in the lower-left corner of a `size`-cell square grid, the rest occupied; a grid for
+    `NavEnv.params_on_map` with `size = map.size` and `resolution = map.resolution` (metres per cell,
+    which must be the map's). Poses on it are relative to the map's origin."""
+    if not math.isclose(m.resolution, resolution, rel_tol=1e-6):
+        raise ValueError(f"map.resolution: the map has {m.resolution} m per cell, the environment {resolution} "
+                         "(set map.resolution to the map's)")
+    height, width = m.occupied.shape
+    if height > size or width > size:
+        raise ValueError(f"map.size: the map is {height} x {width} cells, more than map.size ({size}); set "
+                         f"map.size >= {max(height, width)}")
+    grid = np.ones((size, size), bool)
+    grid[:height, :width] = m.occupied | (m.unknown if unknown_is_occupied else False)
+    return grid
+
+
+def save(yaml_path: str | Path, occupied: np.ndarray, resolution: float, unknown: np.ndarray | None = None,
+         origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+    """Write `occupied` (bool[H, W], row 0 at the origin's y) as map_saver would: `<name>.pgm` beside
+    `<name>.yaml`. Refuses to overwrite either file."""
+    yaml_path = Path(yaml_path)
+    image = yaml_path.with_suffix(".pgm")
+    for path in (yaml_path, image):
+        if path.exists():
+            raise FileExistsError(f"{path} exists; not overwritten")
+    occupied = np.asarray(occupied, bool)
+    if occupied.ndim != 2:
+        raise ValueError(f"occupied must be a 2-D grid, got shape {occupied.shape}")
+    if not (resolution > 0 and math.isfinite(resolution)):
+        raise ValueError(f"resolution must be > 0 m, got {resolution}")
+    pixels = np.full(occupied.shape, SAVED_FREE, np.uint8)
+    if unknown is not None:
+        pixels[np.asarray(unknown, bool)] = SAVED_UNKNOWN
+    pixels[occupied] = SAVED_OCCUPIED
+    height, width = pixels.shape
+    image.write_bytes(b"P5\n# holonav_jax\n%d %d\n255\n" % (width, height) + np.flipud(pixels).tobytes())
+    yaml_path.write_text(yaml.safe_dump({
+        "image": image.name, "resolution": float(resolution), "origin": [float(v) for v in origin],
+        "negate": 0, "occupied_thresh": SAVED_OCCUPIED_THRESH, "free_thresh": SAVED_FREE_THRESH}, sort_keys=False))

@@ -1,0 +1,120 @@
+"""ROS map_server maps: hand-made PGM + YAML files read as map_server reads them, and a round trip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from holonav_jax import ros_map
+
+# A 2 x 3 image, first row at the top. With map_server's trinary rule, occupancy (255 - p) / 255:
+# 0 -> 1.0 occupied, 80 -> 0.69 occupied (> 0.65), 100 -> 0.61 unknown, 205 -> 0.196 unknown (not < 0.196),
+# 254 -> 0.004 free, 250 -> 0.02 free.
+PIXELS = np.array([[0, 80, 100], [205, 254, 250]], np.uint8)
+YAML = ("image: {image}\nresolution: 0.05\norigin: [-1.5, 2.0, 0.0]\nnegate: {negate}\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+
+
+def _write(tmp_path, body: bytes, negate: int = 0, name: str = "map.pgm"):
+    (tmp_path / name).write_bytes(body)
+    (tmp_path / "map.yaml").write_text(YAML.format(image=name, negate=negate))
+    return tmp_path / "map.yaml"
+
+
+def test_trinary_thresholds_and_the_row_flip(tmp_path):
+    m = ros_map.load(_write(tmp_path, b"P5\n3 2\n255\n" + PIXELS.tobytes()))
+    # Grid row 0 is the image's bottom row (the origin's y).
+    np.testing.assert_array_equal(m.occupied, [[False, False, False], [True, True, False]])
+    np.testing.assert_array_equal(m.unknown, [[True, False, False], [False, False, True]])
+    assert m.resolution == 0.05 and m.origin == (-1.5, 2.0, 0.0)
+
+
+def test_negate_reads_bright_pixels_as_occupied(tmp_path):
+    m = ros_map.load(_write(tmp_path, b"P5\n3 2\n255\n" + PIXELS.tobytes(), negate=1))
+    # occupancy p / 255: 250, 254 occupied; 205 (0.80) occupied; 0 free; 80 (0.31), 100 (0.39) unknown.
+    np.testing.assert_array_equal(m.occupied, [[True, True, True], [False, False, False]])
+    np.testing.assert_array_equal(m.unknown, [[False, False, False], [False, True, True]])
+
+
+def test_plain_pgm_with_comments_and_16_bit_pgm_read_the_same(tmp_path):
+    binary = ros_map.load(_write(tmp_path, b"P5\n3 2\n255\n" + PIXELS.tobytes(), name="a.pgm"))
+    plain = b"P2\n# made by hand\n3 2 # width height\n255\n" + " ".join(map(str, PIXELS.ravel())).encode()
+    ascii_map = ros_map.load(_write(tmp_path, plain, name="b.pgm"))
+    wide = b"P5\n3 2\n65535\n" + (PIXELS.astype(">u2") * 257).tobytes()  # 257 x p: the same level in 16 bits
+    wide_map = ros_map.load(_write(tmp_path, wide, name="c.pgm"))
+    for other in (ascii_map, wide_map):
+        np.testing.assert_array_equal(other.occupied, binary.occupied)
+        np.testing.assert_array_equal(other.unknown, binary.unknown)
+
+
+def test_save_then_load_round_trips_and_never_overwrites(tmp_path):
+    rng = np.random.default_rng(3)
+    occupied = rng.random((37, 52)) < 0.3
+    unknown = ~occupied & (rng.random((37, 52)) < 0.2)
+    ros_map.save(tmp_path / "level.yaml", occupied, 0.1, unknown, origin=(1.0, -2.0, 0.0))
+    m = ros_map.load(tmp_path / "level.yaml")
+    np.testing.assert_array_equal(m.occupied, occupied)
+    np.testing.assert_array_equal(m.unknown, unknown)
+    assert m.resolution == 0.1 and m.origin == (1.0, -2.0, 0.0)
+    # map_saver's convention: the image's first row is the grid's last.
+    assert ros_map.read_pgm(tmp_path / "level.pgm")[0, 0] == (0 if occupied[-1, 0] else 205 if unknown[-1, 0] else 254)
+    before = (tmp_path / "level.pgm").read_bytes()
+    with pytest.raises(FileExistsError, match="level"):
+        ros_map.save(tmp_path / "level.yaml", ~occupied, 0.1)
+    assert (tmp_path / "level.pgm").read_bytes() == before
+
+
+@pytest.mark.parametrize("body, yaml_text, message", [
+    (b"\x89PNG\r\n\x1a\n", None, "not a PGM"),
+    (b"P5\n3 2\n255\n" + bytes(3), None, "fewer than 3 x 2 pixels"),
+    (b"P5\n3 2\n255\n" + bytes(6), "image: map.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n", "occupied_thresh"),
+    (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="map.pgm", negate=0) + "mode: raw\n", "trinary"),
+    (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="gone.pgm", negate=0), "gone.pgm"),
+])
+def test_bad_files_are_clear_errors(tmp_path, body, yaml_text, message):
+    path = _write(tmp_path, body)
+    if yaml_text is not None:
+        path.write_text(yaml_text)
+    with pytest.raises(ros_map.MapFileError, match=message):
+        ros_map.load(path)
+
+
+def test_a_loaded_map_becomes_a_pool_of_levels_on_it(tmp_path):
+    """A 10 x 8 m room with a wall across it (a gap at one end), written and read back as a ROS map: every
+    level of the pool lies on that map, with a free start that reaches its goal at the stage's distances."""
+    import holonav_jax
+
+    res, size = 0.1, 200  # the default map.size (every stage fits in it)
+    room = np.zeros((80, 100), bool)
+    room[0, :] = room[-1, :] = room[:, 0] = room[:, -1] = True
+    room[40, :80] = True  # the wall; the robot passes at its right end
+    ros_map.save(tmp_path / "room.yaml", room, res)
+    grid = ros_map.fit(ros_map.load(tmp_path / "room.yaml"), size, res)
+    assert grid.shape == (size, size) and np.array_equal(grid[:80, :100], room)
+    assert grid[80:].all() and grid[:, 100:].all()  # outside the map: occupied
+    env = holonav_jax.NavEnv(holonav_jax.EnvConfig().replace(agent=1, stage=2, pool_size=8))
+    params = env.params_on_map(grid, key=np.array([0, 7], np.uint32))
+    levels = params.pool.levels
+    assert np.all(np.asarray(levels.known) == grid) and np.all(np.asarray(levels.occupied) == grid)
+    assert np.all(np.asarray(levels.valid)) and np.all(np.asarray(levels.stage) == 2)
+    stages = env.config.stages
+    jitter = env.config.map.start_jitter * res * np.sqrt(2.0)  # the start's offset from the cell it was drawn in
+    for i in range(env.config.pool_size):
+        start, goal = np.asarray(levels.start[i]), np.asarray(levels.goal[i])
+        assert not grid[int(start[1] / res), int(start[0] / res)]
+        assert not grid[int(goal[1] / res), int(goal[0] / res)]
+        distance = np.linalg.norm(goal - start[:2])
+        assert stages.goal_distance_min[1] - jitter <= distance <= stages.goal_distance_max[1] + jitter
+        n = int(levels.plan_length[i])
+        plan = np.asarray(levels.plan[i][:n])  # cell centres, m
+        assert n > 1 and np.linalg.norm(plan[-1] - goal) < 2 * res  # the plan reaches the goal
+        assert not grid[(plan[:, 1] / res).astype(int), (plan[:, 0] / res).astype(int)].any()
+
+
+def test_fit_names_the_setting_that_does_not_match(tmp_path):
+    ros_map.save(tmp_path / "m.yaml", np.zeros((30, 50), bool), 0.05)
+    m = ros_map.load(tmp_path / "m.yaml")
+    with pytest.raises(ValueError, match="map.resolution"):
+        ros_map.fit(m, 100, 0.1)
+    with pytest.raises(ValueError, match="map.size"):
+        ros_map.fit(m, 40, 0.05)

@@ -48,7 +48,9 @@ def main(argv=None) -> int:
             seen[planner] = folder
         rows += folder_rows
     planners = list(dict.fromkeys(r["planner"] for r in rows))
-    scenario_names = [s for s in evaluate.scenarios_lib.SCENARIOS if any(r["scenario"] == s for r in rows)]
+    known = evaluate.scenarios_lib.SCENARIOS
+    scenario_names = [s for s in known if any(r["scenario"] == s for r in rows)]
+    scenario_names += [s for s in dict.fromkeys(r["scenario"] for r in rows) if s not in known]  # map_<name>
     counts = {(r["planner"], r["scenario"]): r["episodes"] for r in rows if r["metric"] == "success"}
     if len(set(counts.values())) > 1:
         print(f"error: the runs used different episode counts: {sorted(set(counts.values()))}", file=sys.stderr)

@@ -138,7 +138,7 @@ class NavEnv:
             raise ValueError(f"params_on_map: stage must be in 1..{NUM_STAGES}, got {stage}")
         key = jax.random.PRNGKey(cfg.pool_seed) if key is None else key
         grids = maps.Grids(known=jnp.asarray(known), occupied=jnp.asarray(occupied))
-        pool = _map_pool_builder(cfg)(key, stage_table(cfg), jnp.int32(stage), grids)
+        pool = map_pool_builder(cfg)(key, stage_table(cfg), jnp.int32(stage), grids)
         invalid = int(jnp.sum(~pool.levels.valid))
         if invalid:
             raise RuntimeError(f"params_on_map: for {invalid} of {cfg.pool_size} levels no free start at stage "
@@ -422,8 +422,9 @@ def pool_builder(cfg: EnvConfig):
 
 
 @functools.lru_cache(maxsize=None)
-def _map_pool_builder(cfg: EnvConfig):
-    """The compiled builder of `NavEnv.params_on_map`: `(key, stage table, stage, grids) -> LevelPool`."""
+def map_pool_builder(cfg: EnvConfig):
+    """The compiled builder of `NavEnv.params_on_map` and map scenarios: `(key, stage table, stage, grids)
+    -> LevelPool` of `cfg.pool_size` levels on the one map `grids`."""
     return jax.jit(lambda key, stages, stage, grids: level_pool.build_pool(key, cfg, stages, stage, grids))
 
 

@@ -12,6 +12,10 @@ scenario, like the paper's), `bars_<metric>.png`, and
 `trajectories_<scenario>.png` (the first episode of every planner on the scenario's first map: robot
 poses with time stamps, obstacle tracks with start and end times).
 
+Scenarios: the built-in ones (`scenarios.SCENARIOS`, or `all`) and `map:<file.yaml>`, a ROS map_server
+map (0.1 m cells, at most 200 a side) with `map_dynamic` pedestrians and start-goal pairs
+`map_goal_distance_min`..`map_goal_distance_max` m apart, named `map_<file stem>` in the results.
+
 Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, acting with the mean
 action; `runs/x@S` picks seed S of a `num_seeds` run, default its first seed), `dwa` (ROS DWA
 semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults),
@@ -57,7 +61,10 @@ LABELS = {"dwa": "DWA", "dwa_ros": "DWA (ROS defaults)", "mppi": "MPPI (MPC)", "
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
     planners: str = "dwa,mppi,teb"  # comma-separated: run folders and/or dwa, dwa_ros, mppi, teb
-    scenarios: str = "all"  # comma-separated names (scenarios.SCENARIOS) or all
+    scenarios: str = "all"  # comma-separated names (scenarios.SCENARIOS), map:<ROS map .yaml> entries, or all
+    map_dynamic: int = 5  # moving obstacles of a map:<file> scenario
+    map_goal_distance_min: float = 3.0  # m, start-goal straight line on a map:<file> scenario
+    map_goal_distance_max: float = 10.0
     episodes: int = 150  # per planner and scenario (paper)
     max_steps: int = 600  # time limit in steps of 0.1 s (60 s)
     max_collisions: int = 0  # a successful episode has at most this many collisions
@@ -325,11 +332,14 @@ def write_episodes(out: Path, rows: list[dict]) -> None:
     _write_csv(out / "episodes.csv", ["planner", "scenario", "episode", *METRICS], rows)
 
 
-def markdown(rows: list[dict], planners: list[str], scenario_names: list[str]) -> str:
+def markdown(rows: list[dict], planners: list[str], scenario_names: list[str],
+             descriptions: dict[str, str] | None = None) -> str:
+    """`results.md`: one table per scenario (`descriptions` by name; default the built-in scenarios')."""
     cell = {(r["planner"], r["scenario"], r["metric"]): r for r in rows}
+    descriptions = descriptions or {}
     lines = [LEGEND, ""]
     for sc in scenario_names:
-        lines += [f"### {sc}: {scenarios_lib.SCENARIOS[sc].description}", "",
+        lines += [f"### {sc}: {descriptions.get(sc) or scenarios_lib.describe(sc)}", "",
                   "| planner | " + " | ".join(f"{m} ({UNITS[m]})" if m in UNITS else m for m in METRICS) + " |",
                   "|---|" + "---|" * len(METRICS)]
         for p in planners:
@@ -429,7 +439,7 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
     from holonav_jax import metrics as metrics_lib
 
     names = [p.strip() for p in cfg.planners.split(",") if p.strip()]
-    scenario_list = scenarios_lib.resolve(cfg.scenarios)
+    scenario_list = scenarios_lib.resolve(cfg.scenarios, map_settings(cfg))
 
     def env_for_agent(agent: int):
         return env_for(agent, cfg.max_steps)
@@ -462,7 +472,8 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
                           env.config.robot.dt, env.config.map.resolution)
     write_results(out, rows)
     write_episodes(out, episode_rows)
-    (out / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list]))
+    (out / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list],
+                                             {s.name: s.description for s in scenario_list}))
     bar_charts(out, rows, labels, [s.name for s in scenario_list])
     log(f"[evaluate] wrote {out / 'results.csv'}, episodes.csv, results.md, bars_*.png, trajectories_*.png")
     return rows
@@ -505,11 +516,28 @@ def parse(argv: Sequence[str]) -> EvalConfig:
             same = " and ".join(repr(n) for n, other in zip(names, labels) if other == label)
             raise UsageError(f"planners: {same} would share the label {label!r} in the tables and figures (a run "
                              "is labelled by its folder name): list each planner once, or rename a run folder")
+    if not 0 <= cfg.map_dynamic <= scenarios_lib.MAX_DYNAMIC:
+        raise UsageError(f"map_dynamic: must be in 0..{scenarios_lib.MAX_DYNAMIC}, got {cfg.map_dynamic}")
+    if not 0 < cfg.map_goal_distance_min <= cfg.map_goal_distance_max:
+        raise UsageError(f"map_goal_distance_min: need 0 < map_goal_distance_min <= map_goal_distance_max, got "
+                         f"{cfg.map_goal_distance_min}, {cfg.map_goal_distance_max}")
     try:
-        scenarios_lib.resolve(cfg.scenarios)
+        scenario_list = scenarios_lib.resolve(cfg.scenarios, map_settings(cfg))
+        for scenario in scenario_list:
+            if scenario.map_file:  # read it now: a bad map is an error before anything heavy runs
+                scenarios_lib.map_grid(scenario, scenarios_lib.eval_env_config(1, cfg.max_steps).map)
     except ValueError as err:
         raise UsageError(str(err)) from None
+    names = [s.name for s in scenario_list]
+    for name in names:
+        if names.count(name) > 1:
+            raise UsageError(f"scenarios: {name!r} is listed twice (two map files with the same name?)")
     return cfg
+
+
+def map_settings(cfg: EvalConfig) -> scenarios_lib.MapScenarioSettings:
+    """The numbers of `map:<file>` scenarios from the CLI keys."""
+    return scenarios_lib.MapScenarioSettings(cfg.map_dynamic, cfg.map_goal_distance_min, cfg.map_goal_distance_max)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -518,8 +546,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(__doc__.strip())
         print("\nKeys:")
         for key, kind, default in cli.describe(EvalConfig):
-            print(f"  {key:<16} {kind:<6} {default!r}")
-        print(f"\nScenarios: {', '.join(f'{k} ({v.description})' for k, v in scenarios_lib.SCENARIOS.items())}")
+            print(f"  {key:<22} {kind:<6} {default!r}")
+        print(f"\nScenarios: {', '.join(f'{k} ({v.description})' for k, v in scenarios_lib.SCENARIOS.items())}, "
+              f"{scenarios_lib.MAP_PREFIX}<ROS map .yaml>")
         return 0
     try:
         cfg = parse(argv)

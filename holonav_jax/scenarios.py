@@ -4,7 +4,7 @@ A scenario is data: the numbers of one stage-table row (map kind and size, stati
 size and speeds, start-goal distance, clustering), how many fixed maps it has, and a seed. The seed
 fixes the maps, their start and goal, and the list of per-episode crowd seeds, so every planner meets
 exactly the same episodes. Add a scenario by adding an entry to `SCENARIOS`; the evaluator needs no
-change.
+change. `map:<file.yaml>` in a scenario list evaluates on a ROS map_server map instead (`on_map`).
 
 Every scenario shares one static environment shape (`eval_env_config`), so switching scenarios never
 recompiles a planner: only `EnvParams` (the stage table row and the level pool) changes.
@@ -18,12 +18,15 @@ ones); "running" obstacles walk at 0.6-1.0 m/s.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from holonav_jax import env as env_lib
-from holonav_jax.config import NUM_STAGES, OUTDOOR, EnvConfig, StageTable
+from holonav_jax import maps
+from holonav_jax.config import NUM_STAGES, OUTDOOR, EnvConfig, MapConfig, StageTable
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +45,9 @@ class Scenario:
     goal_distance_max: float = 16.0
     num_maps: int = 1  # fixed maps (each with a fixed start and goal); episodes cycle through them
     seed: int = 0
+    # A ROS map_server YAML file: every level lies on that map (its occupied and unknown cells, known to
+    # the planner), each with its own start and goal; map_kind, size and the static counts are unused.
+    map_file: str = ""
 
     def stage_table(self) -> StageTable:
         """The scenario as a stage table whose every column holds this scenario's row."""
@@ -61,16 +67,46 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
 # Static shape shared by every scenario: the largest crowd and pool any of them needs.
 MAX_DYNAMIC = 20
 MAX_MAPS = 4
+MAP_PREFIX = "map:"  # in a scenario list, `map:<file.yaml>` is a scenario on that ROS map
 
 
-def resolve(names: str) -> list[Scenario]:
-    """Scenarios from a comma-separated list of names or "all"; ValueError names an unknown one."""
+@dataclasses.dataclass(frozen=True)
+class MapScenarioSettings:
+    """The numbers of a scenario on a ROS map (`map:<file.yaml>`), the same for every such map."""
+
+    dynamic: int = 5  # moving obstacles
+    goal_distance_min: float = 3.0  # m, start-goal straight line
+    goal_distance_max: float = 10.0
+
+
+def on_map(path: str, settings: MapScenarioSettings = MapScenarioSettings()) -> Scenario:
+    """The scenario of a ROS map_server map (named `map_<file stem>`): MAX_MAPS starts and goals on it."""
+    if not Path(path).is_file():
+        raise ValueError(f"scenarios: {MAP_PREFIX}{path}: no such map file")
+    return Scenario(f"map_{Path(path).stem}", f"ROS map {path}, {settings.dynamic} moving obstacles",
+                    dynamic=settings.dynamic, known_static=0, unknown_static=0,
+                    goal_distance_min=settings.goal_distance_min, goal_distance_max=settings.goal_distance_max,
+                    num_maps=MAX_MAPS, map_file=str(path))
+
+
+def describe(name: str) -> str:
+    """The description of a built-in scenario; other names (maps) describe themselves."""
+    return SCENARIOS[name].description if name in SCENARIOS else name
+
+
+def resolve(names: str, map_settings: MapScenarioSettings = MapScenarioSettings()) -> list[Scenario]:
+    """Scenarios from a comma-separated list of names, `map:<file.yaml>` entries, or "all"; ValueError
+    names an unknown one."""
     if names == "all":
         return list(SCENARIOS.values())
     out = []
     for name in (n.strip() for n in names.split(",") if n.strip()):
+        if name.startswith(MAP_PREFIX):
+            out.append(on_map(name[len(MAP_PREFIX):], map_settings))
+            continue
         if name not in SCENARIOS:
-            raise ValueError(f"scenarios: unknown scenario {name!r}; known: {', '.join(SCENARIOS)} or all")
+            raise ValueError(f"scenarios: unknown scenario {name!r}; known: {', '.join(SCENARIOS)}, all, or "
+                             f"{MAP_PREFIX}<map_server file.yaml>")
         out.append(SCENARIOS[name])
     if not out:
         raise ValueError("scenarios: empty list")
@@ -92,15 +128,36 @@ def check(scenario: Scenario) -> None:
         raise ValueError(f"scenario {scenario.name}: num_maps must be in 1..{MAX_MAPS}, got {scenario.num_maps}")
     if not 0 <= scenario.dynamic <= MAX_DYNAMIC:
         raise ValueError(f"scenario {scenario.name}: dynamic must be in 0..{MAX_DYNAMIC}, got {scenario.dynamic}")
+    if not 0 < scenario.goal_distance_min <= scenario.goal_distance_max:
+        raise ValueError(f"scenario {scenario.name}: need 0 < goal_distance_min <= goal_distance_max, got "
+                         f"{scenario.goal_distance_min}, {scenario.goal_distance_max}")
+
+
+def map_grid(scenario: Scenario, shape: MapConfig) -> np.ndarray:
+    """bool[size, size]: the occupancy grid of a `map:<file>` scenario in the environment's map `shape`
+    (`ros_map.fit`); ValueError names the file and what does not fit."""
+    from holonav_jax import ros_map
+
+    try:
+        return ros_map.fit(ros_map.load(scenario.map_file), shape.size, shape.resolution)
+    except ValueError as err:  # MapFileError too
+        raise ValueError(f"scenarios: {MAP_PREFIX}{scenario.map_file}: {err} (the evaluation's maps are "
+                         f"{shape.size} cells of {shape.resolution} m a side)") from None
 
 
 def build_params(env: env_lib.NavEnv, scenario: Scenario) -> env_lib.EnvParams:
     """EnvParams of `scenario` for `env` (built with `eval_env_config`): its fixed maps in the pool,
     evaluation mode on. The same scenario gives the same maps for every planner."""
     check(scenario)
-    table = env_lib.stage_table(dataclasses.replace(env.config, stages=scenario.stage_table()))
-    pool = env_lib.pool_builder(env.config)(jax.random.PRNGKey(scenario.seed), table, jnp.int32(1))
-    env_lib.check_pool(pool, scenario.name, env.config)
+    cfg = env.config
+    table = env_lib.stage_table(dataclasses.replace(cfg, stages=scenario.stage_table()))
+    key = jax.random.PRNGKey(scenario.seed)
+    if scenario.map_file:
+        grid = jnp.asarray(map_grid(scenario, cfg.map))
+        pool = env_lib.map_pool_builder(cfg)(key, table, jnp.int32(1), maps.Grids(known=grid, occupied=grid))
+    else:
+        pool = env_lib.pool_builder(cfg)(key, table, jnp.int32(1))
+    env_lib.check_pool(pool, scenario.name, cfg)
     return env.params_with_pool(pool)._replace(stages=table, eval_mode=jnp.asarray(True))
 
 

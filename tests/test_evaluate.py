@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import csv
+from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -125,6 +127,61 @@ def test_same_seeds_give_identical_numbers(cli_out, tmp_path):
     for name in ("results.csv", "episodes.csv"):
         want = subset(_rows(out / name))
         assert want and _rows(tmp_path / name) == want, name
+
+
+def _room(folder: Path, resolution: float = 0.1) -> Path:
+    """A 10 x 8 m room with a wall across it (a 2 m gap at its right end), written as a ROS map."""
+    from holonav_jax import ros_map
+
+    cells = round(0.1 / resolution)
+    room = np.zeros((80 * cells, 100 * cells), bool)
+    room[0, :] = room[-1, :] = room[:, 0] = room[:, -1] = True
+    room[40 * cells, :80 * cells] = True
+    ros_map.save(folder / "room.yaml", room, resolution)
+    return folder / "room.yaml"
+
+
+@pytest.mark.xdist_group("evaluation")
+def test_a_ros_map_scenario_runs_its_levels_on_that_map(tmp_path):
+    """`scenarios=map:room.yaml`: every level of the scenario lies on the map, with free starts and goals
+    at the asked distances, and the CLI evaluates a planner on it (the DWA rollout of the other tests)."""
+    from holonav_jax import ros_map
+
+    path = _room(tmp_path)
+    settings = scenarios.MapScenarioSettings(dynamic=3, goal_distance_min=4.0, goal_distance_max=7.0)
+    scenario = scenarios.on_map(str(path), settings)
+    env = evaluate.env_for(2, STEPS)
+    params = scenarios.build_params(env, scenario)
+    grid = ros_map.fit(ros_map.load(path), env.config.map.size, env.config.map.resolution)
+    levels = jax.device_get(params.pool.levels)
+    assert np.all(levels.occupied == grid) and np.all(levels.known == grid) and np.all(levels.valid)
+    jitter = env.config.map.start_jitter * 0.1 * np.sqrt(2.0)
+    for start, goal in zip(levels.start, levels.goal):
+        assert not grid[int(start[1] / 0.1), int(start[0] / 0.1)]
+        assert not grid[int(goal[1] / 0.1), int(goal[0] / 0.1)]
+        assert 4.0 - jitter <= np.linalg.norm(goal - start[:2]) <= 7.0 + jitter
+    out = tmp_path / "eval"
+    assert evaluate.main(["planners=dwa", f"scenarios=obs5,map:{path}", f"episodes={EPISODES}",
+                          f"max_steps={STEPS}", "map_dynamic=3", "map_goal_distance_min=4", "map_goal_distance_max=7",
+                          f"out={out}", "progress=log"]) == 0
+    rows = [r for r in _rows(out / "results.csv") if r["scenario"] == "map_room"]
+    assert {r["metric"] for r in rows} == set(evaluate.METRICS) and all(int(r["episodes"]) >= 0 for r in rows)
+    assert f"### map_room: ROS map {path}, 3 moving obstacles" in (out / "results.md").read_text()
+    assert (out / "trajectories_map_room.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
+    fine = _room(tmp_path)
+    (tmp_path / "coarse").mkdir()
+    coarse = _room(tmp_path / "coarse", 0.05)  # 5 cm cells; the evaluation's are 10 cm
+    for args, name in ((["scenarios=map:nowhere.yaml"], "nowhere.yaml"),
+                       ([f"scenarios=map:{coarse}"], "map.resolution"),
+                       ([f"scenarios=map:{fine}", "map_dynamic=50"], "map_dynamic"),
+                       ([f"scenarios=map:{fine}", "map_goal_distance_min=12"], "map_goal_distance_min")):
+        # (one cheap planner and episode, in case one of them did run)
+        assert evaluate.main([*args, "planners=dwa", "episodes=1", "max_steps=2", f"out={tmp_path / 'x'}"]) == 2
+        assert name in capsys.readouterr().err
+        assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize("args, name", [

@@ -15,6 +15,7 @@ a collision does not end the episode: the colliding move is refused, the robot s
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Any, NamedTuple
 
@@ -33,7 +34,7 @@ from holonav_jax import (
     rewards,
     robot,
 )
-from holonav_jax.config import NUM_STAGES, EnvConfig
+from holonav_jax.config import NUM_STAGES, EnvConfig, StageTable
 from holonav_jax.crowd import CrowdState
 from holonav_jax.level_pool import LevelPool
 from holonav_jax.rewards import RewardParams
@@ -115,10 +116,12 @@ class NavEnv:
         check_pool(pool, cfg.stage, cfg)
         return self.params_with_pool(pool)
 
-    def params_on_map(self, known, occupied=None, key: jax.Array | None = None, stage: int | None = None) -> EnvParams:
+    def params_on_map(self, known, occupied=None, key: jax.Array | None = None, stage: int | None = None,
+                      stages: StageTable | None = None) -> EnvParams:
         """Parameters with a pool of `pool_size` levels on one fixed map, each with its own start, goal and
-        crowd spawns (drawn as for stage `stage`, default the config's: its goal distances and crowd; the
-        map replaces its map kind and obstacles).
+        crowd spawns, drawn as for stage `stage` (default the config's) of the stage table `stages`
+        (default the config's; the params carry it): its goal distances and crowd, the map replacing its
+        map kind and obstacles.
 
         `known` (bool[map.size, map.size], True = occupied, row 0 at y = 0) is what the global planner is
         given; `occupied` (default `known`) is what the laser sees, so obstacles in it but not in `known`
@@ -138,14 +141,15 @@ class NavEnv:
             raise ValueError(f"params_on_map: stage must be in 1..{NUM_STAGES}, got {stage}")
         key = jax.random.PRNGKey(cfg.pool_seed) if key is None else key
         grids = maps.Grids(known=jnp.asarray(known), occupied=jnp.asarray(occupied))
-        pool = map_pool_builder(cfg)(key, stage_table(cfg), jnp.int32(stage), grids)
+        table = stage_table(cfg if stages is None else dataclasses.replace(cfg, stages=stages))
+        pool = map_pool_builder(cfg)(key, table, jnp.int32(stage), grids)
         invalid = int(jnp.sum(~pool.levels.valid))
         if invalid:
             raise RuntimeError(f"params_on_map: for {invalid} of {cfg.pool_size} levels no free start at stage "
                                f"{stage}'s goal distances reached its goal on this map within "
                                f"{cfg.map.max_generation_attempts} attempts (a map with too little room, or "
                                "stages.goal_distance_min/max beyond it?)")
-        return self.params_with_pool(pool)
+        return self.params_with_pool(pool)._replace(stages=table)
 
     def params_with_pool(self, pool: LevelPool) -> EnvParams:
         """Parameters from the config around an existing `pool` (jittable)."""

@@ -25,7 +25,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from holonav_jax import env as env_lib
-from holonav_jax import maps
 from holonav_jax.config import NUM_STAGES, OUTDOOR, EnvConfig, MapConfig, StageTable
 
 
@@ -153,12 +152,12 @@ def build_params(env: env_lib.NavEnv, scenario: Scenario) -> env_lib.EnvParams:
     table = env_lib.stage_table(dataclasses.replace(cfg, stages=scenario.stage_table()))
     key = jax.random.PRNGKey(scenario.seed)
     if scenario.map_file:
-        grid = jnp.asarray(map_grid(scenario, cfg.map))
-        pool = env_lib.map_pool_builder(cfg)(key, table, jnp.int32(1), maps.Grids(known=grid, occupied=grid))
+        params = env.params_on_map(map_grid(scenario, cfg.map), key=key, stage=1, stages=scenario.stage_table())
     else:
         pool = env_lib.pool_builder(cfg)(key, table, jnp.int32(1))
-    env_lib.check_pool(pool, scenario.name, cfg)
-    return env.params_with_pool(pool)._replace(stages=table, eval_mode=jnp.asarray(True))
+        env_lib.check_pool(pool, scenario.name, cfg)
+        params = env.params_with_pool(pool)
+    return params._replace(stages=table, eval_mode=jnp.asarray(True))
 
 
 def episode_levels(scenario: Scenario, episodes: int) -> jax.Array:

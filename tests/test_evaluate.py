@@ -143,8 +143,9 @@ def _room(folder: Path, resolution: float = 0.1) -> Path:
 
 @pytest.mark.xdist_group("evaluation")
 def test_a_ros_map_scenario_runs_its_levels_on_that_map(tmp_path):
-    """`scenarios=map:room.yaml`: every level of the scenario lies on the map, with free starts and goals
-    at the asked distances, and the CLI evaluates a planner on it (the DWA rollout of the other tests)."""
+    """`scenarios=map:room.yaml`: every level of the scenario lies on the map (`NavEnv.params_on_map`), with
+    free starts and goals at the asked distances and plans round the wall, and the CLI evaluates a planner
+    on it (the DWA rollout of the other tests)."""
     from holonav_jax import ros_map
 
     path = _room(tmp_path)
@@ -160,6 +161,10 @@ def test_a_ros_map_scenario_runs_its_levels_on_that_map(tmp_path):
         assert not grid[int(start[1] / 0.1), int(start[0] / 0.1)]
         assert not grid[int(goal[1] / 0.1), int(goal[0] / 0.1)]
         assert 4.0 - jitter <= np.linalg.norm(goal - start[:2]) <= 7.0 + jitter
+    for plan, length in zip(levels.plan, levels.plan_length):  # cell centres, m: round the wall, to the goal
+        assert length > 1 and not grid[(plan[:length, 1] / 0.1).astype(int), (plan[:length, 0] / 0.1).astype(int)].any()
+    assert np.all(np.linalg.norm(levels.plan[np.arange(4), levels.plan_length - 1] - levels.goal, axis=1) < 0.2)
+    assert np.asarray(params.eval_mode) and int(np.asarray(params.stages.dynamic)[0]) == 3
     out = tmp_path / "eval"
     assert evaluate.main(["planners=dwa", f"scenarios=obs5,map:{path}", f"episodes={EPISODES}",
                           f"max_steps={STEPS}", "map_dynamic=3", "map_goal_distance_min=4", "map_goal_distance_max=7",

@@ -79,36 +79,29 @@ def test_bad_files_are_clear_errors(tmp_path, body, yaml_text, message):
         ros_map.load(path)
 
 
-def test_a_loaded_map_becomes_a_pool_of_levels_on_it(tmp_path):
-    """A 10 x 8 m room with a wall across it (a gap at one end), written and read back as a ROS map: every
-    level of the pool lies on that map, with a free start that reaches its goal at the stage's distances."""
-    import holonav_jax
-
-    res, size = 0.1, 200  # the default map.size (every stage fits in it)
+def test_fit_places_the_map_in_the_lower_left_corner(tmp_path):
     room = np.zeros((80, 100), bool)
     room[0, :] = room[-1, :] = room[:, 0] = room[:, -1] = True
-    room[40, :80] = True  # the wall; the robot passes at its right end
-    ros_map.save(tmp_path / "room.yaml", room, res)
-    grid = ros_map.fit(ros_map.load(tmp_path / "room.yaml"), size, res)
-    assert grid.shape == (size, size) and np.array_equal(grid[:80, :100], room)
+    room[40, :80] = True
+    ros_map.save(tmp_path / "room.yaml", room, 0.1)
+    grid = ros_map.fit(ros_map.load(tmp_path / "room.yaml"), 200, 0.1)
+    assert grid.shape == (200, 200) and np.array_equal(grid[:80, :100], room)
     assert grid[80:].all() and grid[:, 100:].all()  # outside the map: occupied
-    env = holonav_jax.NavEnv(holonav_jax.EnvConfig().replace(agent=1, stage=2, pool_size=8))
-    params = env.params_on_map(grid, key=np.array([0, 7], np.uint32))
-    levels = params.pool.levels
-    assert np.all(np.asarray(levels.known) == grid) and np.all(np.asarray(levels.occupied) == grid)
-    assert np.all(np.asarray(levels.valid)) and np.all(np.asarray(levels.stage) == 2)
-    stages = env.config.stages
-    jitter = env.config.map.start_jitter * res * np.sqrt(2.0)  # the start's offset from the cell it was drawn in
-    for i in range(env.config.pool_size):
-        start, goal = np.asarray(levels.start[i]), np.asarray(levels.goal[i])
-        assert not grid[int(start[1] / res), int(start[0] / res)]
-        assert not grid[int(goal[1] / res), int(goal[0] / res)]
-        distance = np.linalg.norm(goal - start[:2])
-        assert stages.goal_distance_min[1] - jitter <= distance <= stages.goal_distance_max[1] + jitter
-        n = int(levels.plan_length[i])
-        plan = np.asarray(levels.plan[i][:n])  # cell centres, m
-        assert n > 1 and np.linalg.norm(plan[-1] - goal) < 2 * res  # the plan reaches the goal
-        assert not grid[(plan[:, 1] / res).astype(int), (plan[:, 0] / res).astype(int)].any()
+
+
+def test_params_on_map_checks_its_grids_before_building_anything():
+    """(Building levels on a map is checked in test_evaluate, through a map scenario.)"""
+    import holonav_jax
+
+    env = holonav_jax.NavEnv(holonav_jax.EnvConfig())
+    with pytest.raises(ValueError, match="known has shape"):
+        env.params_on_map(np.zeros((100, 100), bool))
+    known = np.zeros((200, 200), bool)
+    known[5, 5] = True
+    with pytest.raises(ValueError, match="known obstacle must be occupied"):
+        env.params_on_map(known, occupied=np.zeros((200, 200), bool))
+    with pytest.raises(ValueError, match="stage"):
+        env.params_on_map(known, stage=9)
 
 
 def test_fit_names_the_setting_that_does_not_match(tmp_path):

@@ -13,7 +13,7 @@ scenario, like the paper's), `bars_<metric>.png`, and
 poses with time stamps, obstacle tracks with start and end times).
 
 Scenarios: the built-in ones (`scenarios.SCENARIOS`, or `all`) and `map:<file.yaml>`, a ROS map_server
-map (0.1 m cells, at most 200 a side) with `map_dynamic` pedestrians and start-goal pairs
+map (resampled to 0.1 m cells, at most 20 m a side) with `map_dynamic` pedestrians and start-goal pairs
 `map_goal_distance_min`..`map_goal_distance_max` m apart, named `map_<file stem>` in the results.
 
 Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, acting with the mean

@@ -115,18 +115,53 @@ def load(yaml_path: str | Path) -> RosMap:
                   origin=tuple(float(v) for v in origin))
 
 
+# Slack, in source cells, when deciding which source cells a target cell overlaps: edges that meet to
+# within float rounding (0.05 m into 0.1 m cells) are not counted as an overlap.
+EDGE_SLACK_CELLS = 1e-6
+
+
+def _overlaps(count: int, source_res: float, target_res: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For the target cells along one axis: the first and one-past-last source cell each overlaps, and
+    whether it reaches beyond the source's `count` cells (int[n], int[n], bool[n])."""
+    n = max(1, math.ceil(count * source_res / target_res - EDGE_SLACK_CELLS))
+    edges = np.arange(n + 1) * (target_res / source_res)  # target cell edges in source cells
+    lo = np.floor(edges[:-1] + EDGE_SLACK_CELLS).astype(np.int64)
+    hi = np.ceil(edges[1:] - EDGE_SLACK_CELLS).astype(np.int64)
+    return np.minimum(lo, count - 1), np.clip(hi, lo + 1, count), edges[1:] > count + EDGE_SLACK_CELLS
+
+
+def resample(m: RosMap, resolution: float) -> RosMap:
+    """The map on cells of `resolution` m, conservatively: a cell is occupied if any source cell it
+    overlaps is occupied, else unknown if any is unknown or it reaches beyond the map's edge, else free.
+    The origin (the lower-left corner) stays; the map may grow by part of a cell at its top and right."""
+    if not (resolution > 0 and math.isfinite(resolution)):
+        raise ValueError(f"map.resolution must be > 0 m, got {resolution}")
+    if math.isclose(m.resolution, resolution, rel_tol=1e-6):
+        return m
+    rows, cols = (_overlaps(n, m.resolution, resolution) for n in m.occupied.shape)
+
+    def any_in(mask: np.ndarray) -> np.ndarray:  # per target cell: does `mask` hold any overlapped cell
+        sums = np.zeros((mask.shape[0] + 1, mask.shape[1] + 1), np.int64)
+        sums[1:, 1:] = mask.astype(np.int64).cumsum(0).cumsum(1)
+        r0, r1, c0, c1 = rows[0][:, None], rows[1][:, None], cols[0][None, :], cols[1][None, :]
+        return (sums[r1, c1] - sums[r0, c1] - sums[r1, c0] + sums[r0, c0]) > 0
+
+    occupied = any_in(m.occupied)
+    unknown = ~occupied & (any_in(m.unknown) | rows[2][:, None] | cols[2][None, :])
+    return RosMap(occupied=occupied, unknown=unknown, resolution=float(resolution), origin=m.origin)
+
+
 def fit(m: RosMap, size: int, resolution: float, unknown_is_occupied: bool = True) -> np.ndarray:
     """bool[size, size]: the map's occupied cells (and its unknown ones, unless `unknown_is_occupied` is
     False) in the lower-left corner of a `size`-cell square grid, the rest occupied; a grid for
-    `NavEnv.params_on_map` with `size = map.size` and `resolution = map.resolution` (metres per cell,
-    which must be the map's). Poses on it are relative to the map's origin."""
-    if not math.isclose(m.resolution, resolution, rel_tol=1e-6):
-        raise ValueError(f"map.resolution: the map has {m.resolution} m per cell, the environment {resolution} "
-                         "(set map.resolution to the map's)")
+    `NavEnv.params_on_map` with `size = map.size` and `resolution = map.resolution` (metres per cell).
+    A map with other cells is resampled first (`resample`: any occupied part occupies a cell). Poses on
+    it are relative to the map's origin; its yaw is not applied (as in much of ROS)."""
+    m = resample(m, resolution)
     height, width = m.occupied.shape
     if height > size or width > size:
-        raise ValueError(f"map.size: the map is {height} x {width} cells, more than map.size ({size}); set "
-                         f"map.size >= {max(height, width)}")
+        raise ValueError(f"map.size: the map is {height} x {width} cells of {resolution} m, more than map.size "
+                         f"({size}); set map.size >= {max(height, width)}")
     grid = np.ones((size, size), bool)
     grid[:height, :width] = m.occupied | (m.unknown if unknown_is_occupied else False)
     return grid

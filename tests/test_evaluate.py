@@ -148,12 +148,13 @@ def test_a_ros_map_scenario_runs_its_levels_on_that_map(tmp_path):
     on it (the DWA rollout of the other tests)."""
     from holonav_jax import ros_map
 
-    path = _room(tmp_path)
+    path = _room(tmp_path, 0.05)  # 5 cm cells: the evaluation's 10 cm cells are resampled from them
+    (tmp_path / "ref").mkdir()
     settings = scenarios.MapScenarioSettings(dynamic=3, goal_distance_min=4.0, goal_distance_max=7.0)
     scenario = scenarios.on_map(str(path), settings)
     env = evaluate.env_for(2, STEPS)
     params = scenarios.build_params(env, scenario)
-    grid = ros_map.fit(ros_map.load(path), env.config.map.size, env.config.map.resolution)
+    grid = ros_map.fit(ros_map.load(_room(tmp_path / "ref")), env.config.map.size, env.config.map.resolution)
     levels = jax.device_get(params.pool.levels)
     assert np.all(levels.occupied == grid) and np.all(levels.known == grid) and np.all(levels.valid)
     jitter = env.config.map.start_jitter * 0.1 * np.sqrt(2.0)
@@ -176,11 +177,12 @@ def test_a_ros_map_scenario_runs_its_levels_on_that_map(tmp_path):
 
 
 def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
+    from holonav_jax import ros_map
+
     fine = _room(tmp_path)
-    (tmp_path / "coarse").mkdir()
-    coarse = _room(tmp_path / "coarse", 0.05)  # 5 cm cells; the evaluation's are 10 cm
+    ros_map.save(tmp_path / "hall.yaml", np.zeros((50, 420), bool), 0.05)  # 21 m long: beyond the 20 m square
     for args, name in ((["scenarios=map:nowhere.yaml"], "nowhere.yaml"),
-                       ([f"scenarios=map:{coarse}"], "map.resolution"),
+                       ([f"scenarios=map:{tmp_path / 'hall.yaml'}"], "map.size"),
                        ([f"scenarios=map:{fine}", "map_dynamic=50"], "map_dynamic"),
                        ([f"scenarios=map:{fine}", "map_goal_distance_min=12"], "map_goal_distance_min")):
         # (one cheap planner and episode, in case one of them did run)

@@ -104,10 +104,60 @@ def test_params_on_map_checks_its_grids_before_building_anything():
         env.params_on_map(known, stage=9)
 
 
+def _resample_oracle(m: ros_map.RosMap, resolution: float):
+    """Cell by cell: the source cells a target cell overlaps by more than float rounding (float64 geometry)."""
+    def overlapped(count, j):
+        lo, hi = j * resolution, (j + 1) * resolution
+        cells = [i for i in range(count) if min((i + 1) * m.resolution, hi) - max(i * m.resolution, lo) > 1e-9]
+        return cells, hi > count * m.resolution + 1e-9
+
+    height, width = (int(np.ceil(n * m.resolution / resolution - 1e-6)) for n in m.occupied.shape)
+    occupied, unknown = np.zeros((height, width), bool), np.zeros((height, width), bool)
+    for r in range(height):
+        rows, row_out = overlapped(m.occupied.shape[0], r)
+        for c in range(width):
+            cols, col_out = overlapped(m.occupied.shape[1], c)
+            occupied[r, c] = m.occupied[np.ix_(rows, cols)].any()
+            unknown[r, c] = not occupied[r, c] and (m.unknown[np.ix_(rows, cols)].any() or row_out or col_out)
+    return occupied, unknown
+
+
+@pytest.mark.parametrize("source, target",
+                         [(0.05, 0.1), (0.05, 0.15), (0.07, 0.1), (0.03, 0.1), (0.2, 0.1), (0.1, 0.1)])
+def test_resample_marks_a_cell_occupied_if_any_part_of_it_is(source, target):
+    rng = np.random.default_rng(7)
+    cells = rng.random((23, 31))
+    m = ros_map.RosMap(occupied=cells < 0.08, unknown=(cells > 0.08) & (cells < 0.12), resolution=source,
+                       origin=(1.0, -2.0, 0.3))
+    out = ros_map.resample(m, target)
+    occupied, unknown = _resample_oracle(m, target)
+    assert out.resolution == target and out.origin == m.origin
+    assert np.array_equal(out.occupied, occupied) and np.array_equal(out.unknown, unknown)
+    if (source, target) == (0.05, 0.1):  # whole 2 x 2 blocks, except the 23rd row and 31st column, half outside the map
+        assert np.array_equal(out.occupied[:11, :15], m.occupied[:22, :30].reshape(11, 2, 15, 2).any(axis=(1, 3)))
+        assert np.all(out.unknown[11, :] | out.occupied[11, :]) and np.all(out.unknown[:, 15] | out.occupied[:, 15])
+    if (source, target) == (0.2, 0.1):  # each cell becomes 2 x 2
+        assert np.array_equal(out.occupied, np.kron(m.occupied, np.ones((2, 2), int)).astype(bool))
+
+
+def test_fit_resamples_a_finer_map(tmp_path):
+    fine = np.zeros((160, 200), bool)  # a 8 x 10 m room of 5 cm cells, one wall across it
+    fine[0, :] = fine[-1, :] = fine[:, 0] = fine[:, -1] = True
+    fine[81, :160] = True
+    ros_map.save(tmp_path / "room.yaml", fine, 0.05)
+    grid = ros_map.fit(ros_map.load(tmp_path / "room.yaml"), 120, 0.1)
+    room = np.zeros((80, 100), bool)
+    room[0, :] = room[-1, :] = room[:, 0] = room[:, -1] = True
+    room[40, :80] = True  # 5 cm row 81 lies in 10 cm row 40
+    assert np.array_equal(grid[:80, :100], room) and grid[80:].all() and grid[:, 100:].all()
+
+
 def test_fit_names_the_setting_that_does_not_match(tmp_path):
     ros_map.save(tmp_path / "m.yaml", np.zeros((30, 50), bool), 0.05)
     m = ros_map.load(tmp_path / "m.yaml")
-    with pytest.raises(ValueError, match="map.resolution"):
-        ros_map.fit(m, 100, 0.1)
     with pytest.raises(ValueError, match="map.size"):
         ros_map.fit(m, 40, 0.05)
+    with pytest.raises(ValueError, match=r"map.size.*15 x 25 cells of 0.1 m"):
+        ros_map.fit(m, 20, 0.1)
+    with pytest.raises(ValueError, match="map.resolution"):
+        ros_map.fit(m, 40, 0.0)

@@ -177,8 +177,13 @@ class EnvConfig:
         """Half-width (cells) of the exact local collision / clearance window around the robot: the static
         clearance is exact up to `(window_cells - 1) * resolution` = `robot.clearance_range` metres (rounded
         up to whole cells) and capped there."""
+        return self.clearance_window(self.robot.clearance_range)
+
+    def clearance_window(self, reach: float) -> int:
+        """Half-width (cells) of a window in which the static clearance is exact up to `reach` m (rounded up
+        to whole cells)."""
         # The tolerance keeps 0.4 / 0.1 = 4.000000000000001 at 4 cells.
-        return int(math.ceil(self.robot.clearance_range / self.map.resolution - 1e-6)) + 1
+        return int(math.ceil(reach / self.map.resolution - 1e-6)) + 1
 
     @property
     def run_cap(self) -> int:

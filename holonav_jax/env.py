@@ -238,10 +238,18 @@ class NavEnv:
 
         return laser_lookup, distance_at, plan_field_at
 
-    def _static_clearance(self, params: EnvParams, level_id: jax.Array, xy: jax.Array) -> jax.Array:
+    def static_clearance(self, params: EnvParams, level_id: jax.Array, xy: jax.Array,
+                         reach: float | None = None) -> jax.Array:
+        """m from `xy` to the nearest static obstacle of pool level `level_id` (occupied cells as boxes),
+        exact up to `reach` m rounded up to whole cells and capped there. `reach` is static (it sizes the
+        window); default `robot.clearance_range`, what the step measures (ValueError if the window is wider
+        than the map)."""
         cfg = self.config
-        res, size, half = cfg.map.resolution, cfg.map.size, cfg.window_cells
+        res, size = cfg.map.resolution, cfg.map.size
+        half = cfg.window_cells if reach is None else cfg.clearance_window(reach)
         n = 2 * half + 1
+        if n > size:
+            raise ValueError(f"clearance reach {reach} m needs a window of {n} cells, wider than map.size ({size})")
         r = jnp.clip(jnp.floor(xy[1] / res).astype(jnp.int32) - half, 0, size - n)
         c = jnp.clip(jnp.floor(xy[0] / res).astype(jnp.int32) - half, 0, size - n)
         window = jax.lax.dynamic_slice(params.pool.levels.occupied, (level_id, r, c), (1, n, n))[0]
@@ -354,7 +362,7 @@ class NavEnv:
         crowd = crowd_lib.step(key, state.crowd, cfg.crowd, levels.spawn_points[lid], distance_at, res,
                                params.robot.dt)
         circles = crowd.circles()
-        static_clear = self._static_clearance(params, lid, pose[:2])
+        static_clear = self.static_clearance(params, lid, pose[:2])
         crowd_clear = robot.crowd_clearance(pose[:2], circles)
         collision = (static_clear < cfg.robot.radius) | (crowd_clear < cfg.robot.radius)
         # Evaluation mode: the bumper refuses a colliding move and the episode goes on.

@@ -54,6 +54,9 @@ RANGES = {"success": (0.0, 1.0), "collisions": (0.0, math.inf), "timeout": (0.0,
 LEGEND = ("Means over episodes with 95 % intervals: rates with the Wilson interval [low, high]; other metrics "
           "mean ± half the normal-approximation interval, or [low, high] where that interval was clipped to the "
           "metric's range. Time to goal counts successful episodes only.")
+# m, default `clearance_reach`: the environment's step measures static clearance only up to
+# robot.clearance_range (0.4 m, all its rewards need), which most episodes' minimum clearance exceeds.
+CLEARANCE_REACH = 5.0
 CLASSIC = ("dwa", "dwa_ros", "mppi", "teb")
 LABELS = {"dwa": "DWA", "dwa_ros": "DWA (ROS defaults)", "mppi": "MPPI (MPC)", "teb": "TEB-like (JAX)"}
 
@@ -68,6 +71,9 @@ class EvalConfig:
     episodes: int = 150  # per planner and scenario (paper)
     max_steps: int = 600  # time limit in steps of 0.1 s (60 s)
     max_collisions: int = 0  # a successful episode has at most this many collisions
+    # m: static obstacles' clearance is exact up to this far (farther reads as this); it sizes a window
+    # of cells the evaluation searches at every step, so keep it below half the 20 m map
+    clearance_reach: float = CLEARANCE_REACH
     out: str = "eval_results"
     progress: str = "auto"  # auto, bar or log
 
@@ -195,9 +201,10 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
 
 # ------------------------------------------------------------------------------------------ episodes
 class Record(NamedTuple):
-    """Per step (leading axes [T, E]) of every episode, after the step (the clearance: the environment's
-    `info["clearance"]`, at the pose the step attempted, and capped for static obstacles at
-    `robot.clearance_range` rounded up to whole cells: 0.4 m by default)"""
+    """Per step (leading axes [T, E]) of every episode, after the step. The clearance is m from the robot's
+    centre to the nearest obstacle at the pose the step attempted (the environment's `info["clearance"]`
+    where that is below its cap, `robot.clearance_range`), static obstacles exact up to the rollout's
+    `clearance_reach` rounded up to whole cells and capped there."""
 
     position: Any  # f32[T, E, 2]
     speed: Any  # f32[T, E] executed linear velocity
@@ -209,28 +216,57 @@ class Record(NamedTuple):
     crowd_active: Any  # bool[E, M]
 
 
-def run_episodes(env, params, policy: Policy, scenario, episodes: int, max_steps: int):
+def run_episodes(env, params, policy: Policy, scenario, episodes: int, max_steps: int,
+                 clearance_reach: float = CLEARANCE_REACH):
     """Roll `episodes` episodes of `scenario` out with `policy`: (start poses [E, 3], Record)."""
     keys = scenarios_lib.episode_keys(scenario, episodes)
     levels = scenarios_lib.episode_levels(scenario, episodes)
-    return rollout_levels(env, params, policy, keys, levels, max_steps)
+    return rollout_levels(env, params, policy, keys, levels, max_steps, clearance_reach)
 
 
-def rollout_levels(env, params, policy: Policy, keys, levels, max_steps: int):
+def rollout_levels(env, params, policy: Policy, keys, levels, max_steps: int,
+                   clearance_reach: float = CLEARANCE_REACH):
     """One episode per pool level in `levels` (int32[E]), crowds from `keys` ([E] PRNG keys), up to
-    `max_steps` steps, `policy` acting: (start poses [E, 3], Record) as numpy arrays."""
+    `max_steps` steps, `policy` acting: (start poses [E, 3], Record) as numpy arrays; the Record's static
+    clearance exact up to `clearance_reach` m."""
     import jax
 
     ctx = policy.prepare(env, params)
-    start, rec = _rollout_fn(env, policy, len(levels), max_steps)(keys, levels, ctx, params)
+    start, rec = _rollout_fn(env, policy, len(levels), max_steps, clearance_reach)(keys, levels, ctx, params)
     return jax.device_get(start), jax.device_get(rec)
 
 
+def _clearance_fn(env, reach: float):
+    """(info clearance [E], next state, params) -> f32[E]: the step's clearance with static obstacles exact
+    up to `reach` m, re-measured at the new pose only where the step's own measure hit its cap (no
+    collision then, so no refused move: the new pose is the attempted one, and the crowd has not moved)."""
+    import jax
+    import jax.numpy as jnp
+
+    from holonav_jax import robot
+
+    cfg = env.config
+    if cfg.clearance_window(reach) <= cfg.window_cells:
+        return lambda clearance, state, params: clearance
+    cap = np.float32((cfg.window_cells - 1) * cfg.map.resolution)
+
+    def exact(level_id, xy, crowd, params):
+        static = env.static_clearance(params, level_id, xy, reach)
+        return jnp.minimum(static, robot.crowd_clearance(xy, crowd.circles()))
+
+    def clearance_of(clearance, state, params):
+        far = jax.vmap(exact, in_axes=(0, 0, 0, None))(state.level_id, state.pose[:, :2], state.crowd, params)
+        return jnp.where(clearance >= cap, far, clearance)
+    return clearance_of
+
+
 @functools.lru_cache(maxsize=32)
-def _rollout_fn(env, policy: Policy, episodes: int, max_steps: int):
+def _rollout_fn(env, policy: Policy, episodes: int, max_steps: int, clearance_reach: float):
     """The jitted rollout of one planner (compiled once; every scenario reuses it: same shapes)."""
     import jax
     import jax.numpy as jnp
+
+    clearance_of = _clearance_fn(env, clearance_reach)
 
     @jax.jit
     def rollout(keys, levels, ctx, params):
@@ -246,7 +282,8 @@ def _rollout_fn(env, policy: Policy, episodes: int, max_steps: int):
                 step_keys, state, action, params)
             valid = ~done
             rec = Record(position=state2.pose[:, :2], speed=state2.velocity[:, 0], collided=info["collision"] & valid,
-                         clearance=info["clearance"], valid=valid, reached=info["success"] & valid,
+                         clearance=clearance_of(info["clearance"], state2, params), valid=valid,
+                         reached=info["success"] & valid,
                          crowd=state2.crowd.position, crowd_active=None)
             keep = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), old, new)  # noqa: E731
             state2 = jax.tree_util.tree_map(keep, state2, state)
@@ -456,7 +493,8 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
         for policy in policies:
             env = env_for_agent(policy.agent)
             params = scenarios_lib.build_params(env, scenario)
-            start, rec = run_episodes(env, params, policy, scenario, cfg.episodes, cfg.max_steps)
+            start, rec = run_episodes(env, params, policy, scenario, cfg.episodes, cfg.max_steps,
+                                      cfg.clearance_reach)
             shortest = shortest_paths(env, params, scenario, np.asarray(start))
             table = episode_table(start, rec, shortest, env.config.robot.dt, cfg.max_collisions)
             for m in METRICS:
@@ -505,6 +543,11 @@ def parse(argv: Sequence[str]) -> EvalConfig:
         raise UsageError(f"max_steps: must be >= 1, got {cfg.max_steps}")
     if cfg.max_collisions < 0:
         raise UsageError(f"max_collisions: must be >= 0, got {cfg.max_collisions}")
+    shape = scenarios_lib.eval_env_config(1, cfg.max_steps)
+    if not (0 < cfg.clearance_reach < math.inf
+            and 2 * shape.clearance_window(cfg.clearance_reach) + 1 <= shape.map.size):
+        raise UsageError(f"clearance_reach: must be > 0 m and its window of cells no wider than the "
+                         f"{shape.map.size * shape.map.resolution:g} m map, got {cfg.clearance_reach}")
     if cfg.progress not in ("auto", "bar", "log"):
         raise UsageError(f"progress: must be auto, bar or log, got {cfg.progress!r}")
     names = [p.strip() for p in cfg.planners.split(",") if p.strip()]
@@ -525,7 +568,7 @@ def parse(argv: Sequence[str]) -> EvalConfig:
         scenario_list = scenarios_lib.resolve(cfg.scenarios, map_settings(cfg))
         for scenario in scenario_list:
             if scenario.map_file:  # read it now: a bad map is an error before anything heavy runs
-                scenarios_lib.map_grid(scenario, scenarios_lib.eval_env_config(1, cfg.max_steps).map)
+                scenarios_lib.map_grid(scenario, shape.map)
     except ValueError as err:
         raise UsageError(str(err)) from None
     names = [s.name for s in scenario_list]

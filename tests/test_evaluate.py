@@ -12,6 +12,7 @@ import pytest
 from experiments import merge_eval
 from holonav_jax import cli, evaluate, metrics, scenarios
 from holonav_jax.train_config import TrainConfig
+from tests import oracles
 
 STEPS = 200
 EMPTY = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
@@ -22,11 +23,19 @@ STATIC = scenarios.Scenario("static", "simple static map", dynamic=0, known_stat
 
 
 def _run(policy, scenario, episodes):
-    """(per-episode metrics, straight-line start-goal distance in m) of `episodes` episodes."""
+    """(per-episode metrics, straight-line start-goal distance in m) of `episodes` episodes; checks every
+    step's recorded clearance against the numpy oracle where the scenario has no crowd."""
     env = evaluate.env_for(policy.agent, STEPS)
     params = scenarios.build_params(env, scenario)
     start, rec = evaluate.run_episodes(env, params, policy, scenario, episodes, STEPS)
-    goal = np.asarray(params.pool.levels.goal)[np.asarray(scenarios.episode_levels(scenario, episodes))]
+    levels = np.asarray(scenarios.episode_levels(scenario, episodes))
+    if scenario.dynamic == 0:
+        occupied = np.asarray(params.pool.levels.occupied)
+        want = [[min(oracles.point_clearance(occupied[lid], 0.1, *rec.position[t, e]), evaluate.CLEARANCE_REACH)
+                 for e, lid in enumerate(levels)] for t in range(STEPS)]
+        np.testing.assert_allclose(np.where(rec.valid, rec.clearance, 0), np.where(rec.valid, want, 0), atol=1e-5)
+        assert rec.clearance[rec.valid].max() > 1.0  # beyond the step's own 0.4 m cap: re-measured farther
+    goal = np.asarray(params.pool.levels.goal)[levels]
     table = evaluate.episode_table(start, rec, np.full(episodes, 5.0), env.config.robot.dt, 0)
     return table, np.linalg.norm(goal - start[:, :2], axis=1)
 
@@ -197,6 +206,8 @@ def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
     (["scenarios=obs5,moon"], "moon"),
     (["episodes=0"], "episodes"),
     (["colour=red"], "colour"),
+    *((["planners=dwa", "scenarios=obs5", "episodes=1", "max_steps=2", f"clearance_reach={reach}"], "clearance_reach")
+      for reach in ("0", "-1", "inf", "10")),  # (cheap settings, in case one of them did run)
 ])
 def test_bad_input_exits_2_naming_it(args, name, capsys, tmp_path):
     assert evaluate.main([*args, f"out={tmp_path / 'x'}"]) == 2

@@ -160,6 +160,6 @@ def test_environment_clearance_reaches_the_gate_when_gating_is_on(gated):
     distance = np.asarray(params.pool.levels.distance[0])
     r, c = np.argwhere(distance > 1.5)[0]
     xy = jnp.array([(c + 0.5) * 0.1, (r + 0.5) * 0.1])
-    clearance = float(env._static_clearance(params, jnp.int32(0), xy))
+    clearance = float(env.static_clearance(params, jnp.int32(0), xy))
     assert clearance == pytest.approx(reach)  # capped: nothing within the window
     assert (clearance > gate) == gated

@@ -137,11 +137,17 @@ def map_grid(scenario: Scenario, shape: MapConfig) -> np.ndarray:
     (`ros_map.fit`); ValueError names the file and what does not fit."""
     from holonav_jax import ros_map
 
+    name = f"scenarios: {MAP_PREFIX}{scenario.map_file}"
     try:
-        return ros_map.fit(ros_map.load(scenario.map_file), shape.size, shape.resolution)
+        m = ros_map.resample(ros_map.load(scenario.map_file), shape.resolution)
     except ValueError as err:  # MapFileError too
-        raise ValueError(f"scenarios: {MAP_PREFIX}{scenario.map_file}: {err} (the evaluation's maps are "
-                         f"{shape.size} cells of {shape.resolution} m a side)") from None
+        raise ValueError(f"{name}: {err}") from None
+    height, width = m.occupied.shape
+    if max(height, width) > shape.size:
+        raise ValueError(f"{name}: the map is {width * shape.resolution:g} x {height * shape.resolution:g} m "
+                         f"({width} x {height} cells of {shape.resolution} m), larger than the evaluation's "
+                         f"{shape.size * shape.resolution:g} m square ({shape.size} cells): crop it")
+    return ros_map.fit(m, shape.size, shape.resolution)
 
 
 def build_params(env: env_lib.NavEnv, scenario: Scenario) -> env_lib.EnvParams:

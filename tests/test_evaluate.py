@@ -191,7 +191,7 @@ def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
     fine = _room(tmp_path)
     ros_map.save(tmp_path / "hall.yaml", np.zeros((50, 420), bool), 0.05)  # 21 m long: beyond the 20 m square
     for args, name in ((["scenarios=map:nowhere.yaml"], "nowhere.yaml"),
-                       ([f"scenarios=map:{tmp_path / 'hall.yaml'}"], "map.size"),
+                       ([f"scenarios=map:{tmp_path / 'hall.yaml'}"], "21 x 2.5 m (210 x 25 cells of 0.1 m), larger"),
                        ([f"scenarios=map:{fine}", "map_dynamic=50"], "map_dynamic"),
                        ([f"scenarios=map:{fine}", "map_goal_distance_min=12"], "map_goal_distance_min")):
         # (one cheap planner and episode, in case one of them did run)

@@ -95,7 +95,8 @@ def main(argv=None) -> int:
     env, params = made[policy.agent]
     levels = jax.device_get(params.pool.levels)
     keys = jax.random.split(jax.random.PRNGKey(args.seed), args.episodes)
-    _, rec = evaluate.rollout_levels(env, params, policy, keys, jnp.arange(args.episodes), env.config.episode_steps)
+    _, rec = evaluate.rollout_levels(env, params, policy, keys, jnp.arange(args.episodes), env.config.episode_steps,
+                                     clearance_reach=env.config.robot.clearance_range)  # (clearance unused here)
 
     res = env.config.map.resolution
     start, goal = levels.start[:, :2], levels.goal[:, :2]

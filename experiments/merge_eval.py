@@ -3,9 +3,13 @@
     python experiments/merge_eval.py eval_agents eval_classic --out eval_all
 
 Useful when planners were evaluated separately (e.g. the classic planners once, each new agent later):
-the scenarios' episodes are the same in every run as long as `episodes` and `max_steps` match (the
-episode counts are checked; `max_steps` is not recorded in results.csv, so keep it the same). Writes
-`results.csv`, `results.md` and `bars_<metric>.png` into `--out`, and `episodes.csv` when every folder has one.
+the scenarios' episodes are the same in every run as long as `episodes` and the settings that change
+episodes or metrics match (`max_steps`, `clearance_reach`, ...: evaluate.COMPARABLE_SETTINGS, read from
+each folder's eval_config.yaml; a mismatch exits with status 2 and names the setting). Folders written
+before 2026-12-17 have no eval_config.yaml: they are merged with a note, as their settings cannot be
+checked (and their min_clearance was capped at 0.4 m). Writes `results.csv`, `results.md`,
+`bars_<metric>.png` and `eval_config.yaml` (the shared settings, when every folder has them) into
+`--out`, and `episodes.csv` when every folder has one.
 """
 
 from __future__ import annotations
@@ -47,6 +51,18 @@ def main(argv=None) -> int:
                 return 2
             seen[planner] = folder
         rows += folder_rows
+    settings = {folder: evaluate.read_settings(folder) for folder in args.folders}
+    checked = {folder: s for folder, s in settings.items() if s is not None}
+    for key in evaluate.COMPARABLE_SETTINGS:
+        values = {folder: s.get(key) for folder, s in checked.items()}
+        if len(set(values.values())) > 1:
+            print(f"error: {key} differs between the folders ({', '.join(f'{f}: {v}' for f, v in values.items())}): "
+                  "their episodes or metrics are not comparable", file=sys.stderr)
+            return 2
+    unchecked = [str(folder) for folder, s in settings.items() if s is None]
+    if unchecked:
+        print(f"note: {', '.join(unchecked)} have no {evaluate.SETTINGS_FILE} (evaluated before 2026-12-17): their "
+              "max_steps and clearance_reach cannot be checked, and their min_clearance was capped at 0.4 m")
     planners = list(dict.fromkeys(r["planner"] for r in rows))
     known = evaluate.scenarios_lib.SCENARIOS
     scenario_names = [s for s in known if any(r["scenario"] == s for r in rows)]
@@ -66,6 +82,11 @@ def main(argv=None) -> int:
         evaluate.write_episodes(args.out, [r for folder in args.folders for r in read_csv(folder / "episodes.csv")])
     elif any(have_episodes):
         print("note: not every folder has episodes.csv (older evaluations wrote none); merged results.csv only")
+    if not unchecked:
+        first = next(iter(checked.values()))
+        evaluate.write_settings(args.out, {**{k: first.get(k) for k in evaluate.COMPARABLE_SETTINGS},
+                                           "episodes": int(next(iter(counts.values()))),
+                                           "merged_from": [str(f) for f in args.folders]})
     (args.out / "results.md").write_text(evaluate.markdown(rows, planners, scenario_names))
     evaluate.bar_charts(args.out, rows, planners, scenario_names)
     print(f"merged {len(planners)} planners x {len(scenario_names)} scenarios -> {args.out}")

@@ -57,6 +57,11 @@ LEGEND = ("Means over episodes with 95 % intervals: rates with the Wilson interv
 # m, default `clearance_reach`: the environment's step measures static clearance only up to
 # robot.clearance_range (0.4 m, all its rewards need), which most episodes' minimum clearance exceeds.
 CLEARANCE_REACH = 5.0
+# The settings an evaluation writes to `eval_config.yaml`, and which results it may be merged with
+# (experiments/merge_eval.py) only when they match: they change the episodes or a metric.
+SETTINGS_FILE = "eval_config.yaml"
+COMPARABLE_SETTINGS = ("max_steps", "max_collisions", "clearance_reach", "map_dynamic", "map_goal_distance_min",
+                       "map_goal_distance_max")
 CLASSIC = ("dwa", "dwa_ros", "mppi", "teb")
 LABELS = {"dwa": "DWA", "dwa_ros": "DWA (ROS defaults)", "mppi": "MPPI (MPC)", "teb": "TEB-like (JAX)"}
 
@@ -71,8 +76,8 @@ class EvalConfig:
     episodes: int = 150  # per planner and scenario (paper)
     max_steps: int = 600  # time limit in steps of 0.1 s (60 s)
     max_collisions: int = 0  # a successful episode has at most this many collisions
-    # m: static obstacles' clearance is exact up to this far (farther reads as this); it sizes a window
-    # of cells the evaluation searches at every step, so keep it below half the 20 m map
+    # m: static obstacles' clearance is exact up to this far (farther reads as this); it sizes the window
+    # of cells searched at every step: from robot.clearance_range (0.4 m) to 9.8 m (the 20 m map)
     clearance_reach: float = CLEARANCE_REACH
     out: str = "eval_results"
     progress: str = "auto"  # auto, bar or log
@@ -214,6 +219,7 @@ class Record(NamedTuple):
     reached: Any  # bool[T, E] the goal was reached at this step
     crowd: Any  # f32[T, E, M, 2]
     crowd_active: Any  # bool[E, M]
+    crowd_radius: Any  # f32[E, M] m
 
 
 def run_episodes(env, params, policy: Policy, scenario, episodes: int, max_steps: int,
@@ -272,7 +278,7 @@ def _rollout_fn(env, policy: Policy, episodes: int, max_steps: int, clearance_re
     def rollout(keys, levels, ctx, params):
         obs, state = jax.vmap(env.reset_on_level, in_axes=(0, None, 0))(keys, params, levels)
         start = state.pose
-        crowd_active = state.crowd.active
+        crowd_active, crowd_radius = state.crowd.active, state.crowd.radius
 
         def step(carry, t):
             obs, state, pst, done = carry
@@ -284,7 +290,7 @@ def _rollout_fn(env, policy: Policy, episodes: int, max_steps: int, clearance_re
             rec = Record(position=state2.pose[:, :2], speed=state2.velocity[:, 0], collided=info["collision"] & valid,
                          clearance=clearance_of(info["clearance"], state2, params), valid=valid,
                          reached=info["success"] & valid,
-                         crowd=state2.crowd.position, crowd_active=None)
+                         crowd=state2.crowd.position, crowd_active=None, crowd_radius=None)
             keep = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), old, new)  # noqa: E731
             state2 = jax.tree_util.tree_map(keep, state2, state)
             obs2 = keep(obs2, obs)
@@ -293,7 +299,7 @@ def _rollout_fn(env, policy: Policy, episodes: int, max_steps: int, clearance_re
 
         init = (obs, state, policy.init(episodes), jnp.zeros(episodes, bool))
         _, rec = jax.lax.scan(step, init, jnp.arange(max_steps))
-        return start, rec._replace(crowd_active=crowd_active)
+        return start, rec._replace(crowd_active=crowd_active, crowd_radius=crowd_radius)
 
     return rollout
 
@@ -362,6 +368,21 @@ def write_results(out: Path, rows: list[dict]) -> None:
     """`results.csv`: one row per planner, scenario and metric (mean, 95 % interval, episodes counted)."""
     _write_csv(out / "results.csv", ["planner", "scenario", "metric", "mean", "ci_low", "ci_high", "episodes"],
                rows)
+
+
+def write_settings(out: Path, settings: dict) -> None:
+    """`out/eval_config.yaml`: the settings the results in `out` were computed with."""
+    import yaml
+
+    (out / SETTINGS_FILE).write_text(yaml.safe_dump(settings, sort_keys=False))
+
+
+def read_settings(folder: Path) -> dict | None:
+    """The settings of an evaluation folder (`write_settings`), None for one written before they were kept."""
+    import yaml
+
+    path = Path(folder) / SETTINGS_FILE
+    return yaml.safe_load(path.read_text()) if path.is_file() else None
 
 
 def write_episodes(out: Path, rows: list[dict]) -> None:
@@ -510,6 +531,7 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
                           env.config.robot.dt, env.config.map.resolution)
     write_results(out, rows)
     write_episodes(out, episode_rows)
+    write_settings(out, dataclasses.asdict(cfg))
     (out / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list],
                                              {s.name: s.description for s in scenario_list}))
     bar_charts(out, rows, labels, [s.name for s in scenario_list])
@@ -544,10 +566,11 @@ def parse(argv: Sequence[str]) -> EvalConfig:
     if cfg.max_collisions < 0:
         raise UsageError(f"max_collisions: must be >= 0, got {cfg.max_collisions}")
     shape = scenarios_lib.eval_env_config(1, cfg.max_steps)
-    if not (0 < cfg.clearance_reach < math.inf
-            and 2 * shape.clearance_window(cfg.clearance_reach) + 1 <= shape.map.size):
-        raise UsageError(f"clearance_reach: must be > 0 m and its window of cells no wider than the "
-                         f"{shape.map.size * shape.map.resolution:g} m map, got {cfg.clearance_reach}")
+    lowest, highest = shape.robot.clearance_range, max_clearance_reach(shape)
+    if not lowest <= cfg.clearance_reach <= highest:  # (NaN too)
+        raise UsageError(f"clearance_reach: must be in {lowest:g}..{highest:g} m (from the step's own "
+                         f"robot.clearance_range to a window as wide as the "
+                         f"{shape.map.size * shape.map.resolution:g} m map), got {cfg.clearance_reach}")
     if cfg.progress not in ("auto", "bar", "log"):
         raise UsageError(f"progress: must be auto, bar or log, got {cfg.progress!r}")
     names = [p.strip() for p in cfg.planners.split(",") if p.strip()]
@@ -576,6 +599,11 @@ def parse(argv: Sequence[str]) -> EvalConfig:
         if names.count(name) > 1:
             raise UsageError(f"scenarios: {name!r} is listed twice (two map files with the same name?)")
     return cfg
+
+
+def max_clearance_reach(cfg) -> float:
+    """m, the largest `clearance_reach` whose window of cells fits the map of env config `cfg`."""
+    return ((cfg.map.size - 1) // 2 - 1) * cfg.map.resolution
 
 
 def map_settings(cfg: EvalConfig) -> scenarios_lib.MapScenarioSettings:

@@ -3,8 +3,8 @@
 An episode is given as fixed-length arrays with a `valid` mask (entries 0..n-1 of the episode are True;
 entry 0 is the start pose, so n valid entries are n - 1 steps): positions f32[T, 2] (m), speeds f32[T]
 (m/s), the collision flag, and the clearance of every entry (m from the robot's centre to the nearest
-obstacle, as the environment computes it for the safe-distance term: at the pose the step attempted,
-and capped at the environment's exact window, 0.4 m by default, for static obstacles).
+obstacle at the pose the step attempted; `evaluate` records it exactly for static obstacles up to its
+`clearance_reach`, 5 m by default).
 
 Definitions (reference/baselines-metrics.md):
 - collisions: rising edges free -> contact (a contact held over several steps counts once);

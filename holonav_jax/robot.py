@@ -65,7 +65,7 @@ def static_clearance(window: jax.Array, origin_rc: jax.Array, xy: jax.Array, res
     gx = jnp.maximum(jnp.maximum(x_lo - xy[0], xy[0] - (x_lo + resolution)), 0.0)  # [n] per column
     gy = jnp.maximum(jnp.maximum(y_lo - xy[1], xy[1] - (y_lo + resolution)), 0.0)  # [n] per row
     d2 = gy[:, None] ** 2 + gx[None, :] ** 2
-    d2 = jnp.where(window, d2, reach * reach)
+    d2 = jnp.where(window, d2, jnp.inf)  # (not reach**2: its float32 root can round to 1 ulp below reach)
     return jnp.minimum(jnp.sqrt(jnp.min(d2)), reach)
 
 

@@ -99,8 +99,8 @@ def load(yaml_path: str | Path) -> RosMap:
         raise MapFileError(f"{yaml_path}: mode {mode!r}: only map_server's default 'trinary' mode is read")
     resolution = float(meta["resolution"])
     occupied_thresh, free_thresh = float(meta["occupied_thresh"]), float(meta["free_thresh"])
-    if not resolution > 0:
-        raise MapFileError(f"{yaml_path}: resolution must be > 0 m, got {resolution}")
+    if not 0 < resolution < math.inf:
+        raise MapFileError(f"{yaml_path}: resolution must be a finite number > 0 m, got {resolution}")
     if not 0 <= free_thresh <= occupied_thresh <= 1:
         raise MapFileError(f"{yaml_path}: need 0 <= free_thresh <= occupied_thresh <= 1, got {free_thresh}, "
                            f"{occupied_thresh}")
@@ -120,10 +120,24 @@ def load(yaml_path: str | Path) -> RosMap:
 EDGE_SLACK_CELLS = 1e-6
 
 
+def _cells(count: int, source_res: float, target_res: float) -> int:
+    """Target cells that cover `count` source cells along one axis."""
+    return max(1, math.ceil(count * source_res / target_res - EDGE_SLACK_CELLS))
+
+
+def resampled_shape(m: RosMap, resolution: float) -> tuple[int, int]:
+    """(rows, columns) of the map resampled to cells of `resolution` m (`resample`), computed without
+    resampling (a map of the wrong resolution can be huge once resampled)."""
+    if not (0 < resolution < math.inf):
+        raise ValueError(f"map.resolution must be a finite number > 0 m, got {resolution}")
+    rows, cols = m.occupied.shape
+    return _cells(rows, m.resolution, resolution), _cells(cols, m.resolution, resolution)
+
+
 def _overlaps(count: int, source_res: float, target_res: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For the target cells along one axis: the first and one-past-last source cell each overlaps, and
     whether it reaches beyond the source's `count` cells (int[n], int[n], bool[n])."""
-    n = max(1, math.ceil(count * source_res / target_res - EDGE_SLACK_CELLS))
+    n = _cells(count, source_res, target_res)
     edges = np.arange(n + 1) * (target_res / source_res)  # target cell edges in source cells
     lo = np.floor(edges[:-1] + EDGE_SLACK_CELLS).astype(np.int64)
     hi = np.ceil(edges[1:] - EDGE_SLACK_CELLS).astype(np.int64)
@@ -134,8 +148,7 @@ def resample(m: RosMap, resolution: float) -> RosMap:
     """The map on cells of `resolution` m, conservatively: a cell is occupied if any source cell it
     overlaps is occupied, else unknown if any is unknown or it reaches beyond the map's edge, else free.
     The origin (the lower-left corner) stays; the map may grow by part of a cell at its top and right."""
-    if not (resolution > 0 and math.isfinite(resolution)):
-        raise ValueError(f"map.resolution must be > 0 m, got {resolution}")
+    resampled_shape(m, resolution)  # checks the resolution
     if math.isclose(m.resolution, resolution, rel_tol=1e-6):
         return m
     rows, cols = (_overlaps(n, m.resolution, resolution) for n in m.occupied.shape)
@@ -157,11 +170,11 @@ def fit(m: RosMap, size: int, resolution: float, unknown_is_occupied: bool = Tru
     `NavEnv.params_on_map` with `size = map.size` and `resolution = map.resolution` (metres per cell).
     A map with other cells is resampled first (`resample`: any occupied part occupies a cell). Poses on
     it are relative to the map's origin; its yaw is not applied (as in much of ROS)."""
-    m = resample(m, resolution)
-    height, width = m.occupied.shape
+    height, width = resampled_shape(m, resolution)
     if height > size or width > size:
         raise ValueError(f"map.size: the map is {height} x {width} cells of {resolution} m, more than map.size "
                          f"({size}); set map.size >= {max(height, width)}")
+    m = resample(m, resolution)
     grid = np.ones((size, size), bool)
     grid[:height, :width] = m.occupied | (m.unknown if unknown_is_occupied else False)
     return grid

@@ -139,14 +139,15 @@ def map_grid(scenario: Scenario, shape: MapConfig) -> np.ndarray:
 
     name = f"scenarios: {MAP_PREFIX}{scenario.map_file}"
     try:
-        m = ros_map.resample(ros_map.load(scenario.map_file), shape.resolution)
-    except ValueError as err:  # MapFileError too
+        m = ros_map.load(scenario.map_file)
+    except ValueError as err:  # MapFileError
         raise ValueError(f"{name}: {err}") from None
-    height, width = m.occupied.shape
-    if max(height, width) > shape.size:
-        raise ValueError(f"{name}: the map is {width * shape.resolution:g} x {height * shape.resolution:g} m "
-                         f"({width} x {height} cells of {shape.resolution} m), larger than the evaluation's "
-                         f"{shape.size * shape.resolution:g} m square ({shape.size} cells): crop it")
+    rows, cols = m.occupied.shape
+    if max(ros_map.resampled_shape(m, shape.resolution)) > shape.size:
+        raise ValueError(f"{name}: the map is {cols * m.resolution:g} x {rows * m.resolution:g} m "
+                         f"({cols} x {rows} cells of {m.resolution} m), larger than the evaluation's "
+                         f"{shape.size * shape.resolution:g} m square ({shape.size} cells of {shape.resolution} m): "
+                         "crop it")
     return ros_map.fit(m, shape.size, shape.resolution)
 
 

@@ -32,7 +32,8 @@ def _record():
     collided = np.zeros((T, E), bool)
     collided[1, 2] = True
     return Record(position=pos, speed=speed, collided=collided, clearance=np.ones((T, E)), valid=valid,
-                  reached=reached, crowd=np.zeros((T, E, 1, 2)), crowd_active=np.zeros((E, 1), bool))
+                  reached=reached, crowd=np.zeros((T, E, 1, 2)), crowd_active=np.zeros((E, 1), bool),
+                  crowd_radius=np.zeros((E, 1)))
 
 
 def test_episode_summary_and_detour_bins():

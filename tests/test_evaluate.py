@@ -20,24 +20,35 @@ EMPTY = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0,
 # 12 m map, 3 known obstacles (in the map and the plan) and 3 unknown ones (only in the scan).
 STATIC = scenarios.Scenario("static", "simple static map", dynamic=0, known_static=3, unknown_static=3, size=120,
                             goal_distance_min=7.0, goal_distance_max=9.0, num_maps=4, seed=4)
+CROWD = scenarios.Scenario("crowd", "static map with 10 pedestrians", dynamic=10, known_static=3, unknown_static=0,
+                           size=120, goal_distance_min=7.0, goal_distance_max=9.0, num_maps=4, seed=5)
+
+
+def _clearance_oracle(params, levels, rec):
+    """(static, crowd) f64[T, E]: m from every recorded position to the nearest static obstacle (numpy
+    oracle, capped at CLEARANCE_REACH) and to the nearest active crowd member's edge (inf if none)."""
+    occupied = np.asarray(params.pool.levels.occupied)
+    static = np.array([[min(oracles.point_clearance(occupied[lid], 0.1, *rec.position[t, e]), evaluate.CLEARANCE_REACH)
+                        for e, lid in enumerate(levels)] for t in range(rec.position.shape[0])])
+    gap = np.linalg.norm(rec.position[:, :, None] - rec.crowd, axis=-1) - rec.crowd_radius[None]
+    crowd = np.where(rec.crowd_active[None], gap, np.inf).min(axis=-1, initial=np.inf)
+    return static, crowd
 
 
 def _run(policy, scenario, episodes):
-    """(per-episode metrics, straight-line start-goal distance in m) of `episodes` episodes; checks every
-    step's recorded clearance against the numpy oracle where the scenario has no crowd."""
+    """(per-episode metrics, straight-line start-goal distance in m, Record, oracle clearances) of
+    `episodes` episodes; checks the recorded clearance against the numpy oracle at every step without a
+    collision (a colliding move is refused, so the recorded position is not the one the step measured)."""
     env = evaluate.env_for(policy.agent, STEPS)
     params = scenarios.build_params(env, scenario)
     start, rec = evaluate.run_episodes(env, params, policy, scenario, episodes, STEPS)
     levels = np.asarray(scenarios.episode_levels(scenario, episodes))
-    if scenario.dynamic == 0:
-        occupied = np.asarray(params.pool.levels.occupied)
-        want = [[min(oracles.point_clearance(occupied[lid], 0.1, *rec.position[t, e]), evaluate.CLEARANCE_REACH)
-                 for e, lid in enumerate(levels)] for t in range(STEPS)]
-        np.testing.assert_allclose(np.where(rec.valid, rec.clearance, 0), np.where(rec.valid, want, 0), atol=1e-5)
-        assert rec.clearance[rec.valid].max() > 1.0  # beyond the step's own 0.4 m cap: re-measured farther
+    static, crowd = _clearance_oracle(params, levels, rec)
+    checked = rec.valid & ~rec.collided
+    np.testing.assert_allclose(rec.clearance[checked], np.minimum(static, crowd)[checked], atol=1e-5)
     goal = np.asarray(params.pool.levels.goal)[levels]
     table = evaluate.episode_table(start, rec, np.full(episodes, 5.0), env.config.robot.dt, 0)
-    return table, np.linalg.norm(goal - start[:, :2], axis=1)
+    return table, np.linalg.norm(goal - start[:, :2], axis=1), rec, (static, crowd)
 
 
 # Measured path / straight-line distance on these maps: at most 1.12 (TEB), 1.08 (MPPI), 1.05 (DWA).
@@ -52,15 +63,26 @@ EPISODES = 4
 def test_classic_planner_reaches_the_goal_on_empty_and_static_maps(name):
     """Within the episode's 20 s (STEPS), without touching anything, on a nearly straight path."""
     policy = evaluate.load_policy(name, lambda agent: evaluate.env_for(agent, STEPS))
-    empty, distance = _run(policy, EMPTY, EPISODES)
+    empty, distance, rec, _ = _run(policy, EMPTY, EPISODES)
+    assert rec.clearance[rec.valid].max() > 1.0  # beyond the step's own 0.4 m cap: re-measured farther
     np.testing.assert_array_equal(empty["success"], np.ones(EPISODES))
     np.testing.assert_array_equal(empty["collisions"], np.zeros(EPISODES))
     assert np.all(empty["path_length"] < MAX_DETOUR * distance)
-    static, distance = _run(policy, STATIC, EPISODES)  # the same compiled rollout: only the pool differs
+    static, distance, _, _ = _run(policy, STATIC, EPISODES)  # the same compiled rollout: only the pool differs
     np.testing.assert_array_equal(static["success"], np.ones(EPISODES))
     np.testing.assert_array_equal(static["collisions"], np.zeros(EPISODES))
     assert np.all(static["path_length"] < MAX_DETOUR * distance)  # round 3 known and 3 unknown obstacles
     assert np.all(static["min_clearance"] > 0.3)  # never touched anything (robot radius 0.3 m)
+
+
+@pytest.mark.xdist_group("evaluation")
+def test_recorded_clearance_is_exact_among_pedestrians():
+    """With a crowd, at every step without a collision: the nearest of the static obstacles and the
+    pedestrians, also beyond the environment's 0.4 m (DWA's rollout of the test above)."""
+    policy = evaluate.load_policy("dwa", lambda agent: evaluate.env_for(agent, STEPS))
+    _, _, rec, (static, crowd) = _run(policy, CROWD, EPISODES)
+    checked = rec.valid & ~rec.collided
+    assert np.any(checked & (crowd < static) & (crowd > 0.4))  # the pedestrians' part of the re-measure
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +134,7 @@ def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path):
     out, _ = cli_out
     other = tmp_path / "other"  # the same evaluation under another planner name stands in for a second run
     other.mkdir()
-    for name in ("results.csv", "episodes.csv"):
+    for name in ("results.csv", "episodes.csv", evaluate.SETTINGS_FILE):
         text = (out / name).read_text().replace("MPPI (MPC)", "MPPI copy").replace("DWA", "DWA copy")
         (other / name).write_text(text)
     merged = tmp_path / "merged"
@@ -121,6 +143,25 @@ def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path):
     assert len(_rows(merged / "episodes.csv")) == 2 * len(_rows(out / "episodes.csv"))
     md = (merged / "results.md").read_text()
     assert "| DWA copy |" in md and "| MPPI (MPC) |" in md
+    assert evaluate.read_settings(merged)["clearance_reach"] == evaluate.CLEARANCE_REACH
+
+
+def test_merge_refuses_results_of_other_settings(cli_out, tmp_path, capsys):
+    """A folder evaluated with another clearance_reach is refused (exit 2, nothing written); one without
+    eval_config.yaml (an older evaluation) is merged with a note."""
+    out, _ = cli_out
+    other = tmp_path / "other"
+    other.mkdir()
+    for name in ("results.csv", "episodes.csv"):
+        text = (out / name).read_text()
+        (other / name).write_text(text.replace("DWA", "DWA copy").replace("MPPI (MPC)", "MPPI copy"))
+    evaluate.write_settings(other, {**evaluate.read_settings(out), "clearance_reach": 2.0})
+    assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 2
+    assert "clearance_reach differs" in capsys.readouterr().err and not (tmp_path / "merged").exists()
+    (other / evaluate.SETTINGS_FILE).unlink()
+    assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 0
+    assert f"{other} have no eval_config.yaml" in capsys.readouterr().out
+    assert not (tmp_path / "merged" / evaluate.SETTINGS_FILE).exists()
 
 
 def test_same_seeds_give_identical_numbers(cli_out, tmp_path):
@@ -191,7 +232,7 @@ def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
     fine = _room(tmp_path)
     ros_map.save(tmp_path / "hall.yaml", np.zeros((50, 420), bool), 0.05)  # 21 m long: beyond the 20 m square
     for args, name in ((["scenarios=map:nowhere.yaml"], "nowhere.yaml"),
-                       ([f"scenarios=map:{tmp_path / 'hall.yaml'}"], "21 x 2.5 m (210 x 25 cells of 0.1 m), larger"),
+                       ([f"scenarios=map:{tmp_path / 'hall.yaml'}"], "21 x 2.5 m (420 x 50 cells of 0.05 m), larger"),
                        ([f"scenarios=map:{fine}", "map_dynamic=50"], "map_dynamic"),
                        ([f"scenarios=map:{fine}", "map_goal_distance_min=12"], "map_goal_distance_min")):
         # (one cheap planner and episode, in case one of them did run)
@@ -207,7 +248,7 @@ def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
     (["episodes=0"], "episodes"),
     (["colour=red"], "colour"),
     *((["planners=dwa", "scenarios=obs5", "episodes=1", "max_steps=2", f"clearance_reach={reach}"], "clearance_reach")
-      for reach in ("0", "-1", "inf", "10")),  # (cheap settings, in case one of them did run)
+      for reach in ("0", "0.2", "-1", "nan", "inf", "1e308", "10")),  # (cheap settings, in case one of them did run)
 ])
 def test_bad_input_exits_2_naming_it(args, name, capsys, tmp_path):
     assert evaluate.main([*args, f"out={tmp_path / 'x'}"]) == 2
@@ -243,7 +284,7 @@ def test_episode_table_scores_outcomes_by_the_collision_allowance():
     reached[2, 0], reached[3, 1], collided[1, 0] = True, True, True
     rec = evaluate.Record(position=position, speed=np.full((steps, episodes), 1.0), collided=collided,
                           clearance=np.ones((steps, episodes)), valid=valid, reached=reached,
-                          crowd=np.zeros((steps, episodes, 1, 2)), crowd_active=None)
+                          crowd=np.zeros((steps, episodes, 1, 2)), crowd_active=None, crowd_radius=None)
     start, shortest = np.zeros((episodes, 3)), np.array([0.3, 0.4, 1.0])
     strict = evaluate.episode_table(start, rec, shortest, 0.1, 0)
     np.testing.assert_array_equal(strict["collisions"], [1, 0, 0])

@@ -70,6 +70,7 @@ def test_save_then_load_round_trips_and_never_overwrites(tmp_path):
     (b"P5\n3 2\n255\n" + bytes(6), "image: map.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n", "occupied_thresh"),
     (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="map.pgm", negate=0) + "mode: raw\n", "trinary"),
     (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="gone.pgm", negate=0), "gone.pgm"),
+    (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="map.pgm", negate=0).replace("0.05", ".inf"), "finite"),
 ])
 def test_bad_files_are_clear_errors(tmp_path, body, yaml_text, message):
     path = _write(tmp_path, body)
@@ -161,3 +162,6 @@ def test_fit_names_the_setting_that_does_not_match(tmp_path):
         ros_map.fit(m, 20, 0.1)
     with pytest.raises(ValueError, match="map.resolution"):
         ros_map.fit(m, 40, 0.0)
+    huge = m._replace(resolution=50.0)  # e.g. a typo for 0.05: refused before 15,000 x 25,000 cells are built
+    with pytest.raises(ValueError, match="map.size: the map is 15000 x 25000 cells"):
+        ros_map.fit(huge, 200, 0.1)

@@ -13,7 +13,8 @@ scenario, like the paper's), `bars_<metric>.png`, and
 poses with time stamps, obstacle tracks with start and end times).
 
 Scenarios: the built-in ones (`scenarios.SCENARIOS`, or `all`) and `map:<file.yaml>`, a ROS map_server
-map (resampled to 0.1 m cells, at most 20 m a side) with `map_dynamic` pedestrians and start-goal pairs
+map (resampled to 0.1 m cells, at most 60 m a side; one larger than 20 m runs in a larger square, for
+which every planner compiles once more) with `map_dynamic` pedestrians and start-goal pairs
 `map_goal_distance_min`..`map_goal_distance_max` m apart, named `map_<file stem>` in the results.
 
 Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, acting with the mean
@@ -98,11 +99,12 @@ _CLASSIC_CACHE: dict = {}
 _ENV_CACHE: dict = {}
 
 
-def env_for(agent: int, max_steps: int):
-    """The evaluation environment for `agent`'s observation (one per static shape, cached)."""
+def env_for(agent: int, max_steps: int, map_size: int | None = None):
+    """The evaluation environment for `agent`'s observation, on the shared map shape or (`map_size`
+    cells a side, `scenarios.map_cells`) a large ROS map's (one per static shape, cached)."""
     from holonav_jax.env import NavEnv
 
-    cfg = scenarios_lib.eval_env_config(agent, max_steps)
+    cfg = scenarios_lib.eval_env_config(agent, max_steps, map_size=map_size)
     if cfg not in _ENV_CACHE:
         _ENV_CACHE[cfg] = NavEnv(cfg)
     return _ENV_CACHE[cfg]
@@ -499,20 +501,24 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
     names = [p.strip() for p in cfg.planners.split(",") if p.strip()]
     scenario_list = scenarios_lib.resolve(cfg.scenarios, map_settings(cfg))
 
-    def env_for_agent(agent: int):
-        return env_for(agent, cfg.max_steps)
+    def env_for_agent(agent: int, map_size: int | None = None):
+        return env_for(agent, cfg.max_steps, map_size)
 
-    policies = [load_policy(n, env_for_agent) for n in names]
+    loaded = [load_policy(n, env_for_agent) for n in names]
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     episode_rows: list[dict] = []
-    labels = [p.name for p in policies]
-    bar = _progress(cfg, len(policies) * len(scenario_list))
+    labels = [p.name for p in loaded]
+    bar = _progress(cfg, len(loaded) * len(scenario_list))
     for scenario in scenario_list:
         runs = []
+        cells = scenarios_lib.map_cells(scenario)
+        # A classic planner is made for its environment's shape; a trained policy acts in any.
+        policies = [load_policy(n, functools.partial(env_for_agent, map_size=cells)) if n in CLASSIC else p
+                    for n, p in zip(names, loaded)]
         for policy in policies:
-            env = env_for_agent(policy.agent)
+            env = env_for_agent(policy.agent, cells)
             params = scenarios_lib.build_params(env, scenario)
             start, rec = run_episodes(env, params, policy, scenario, cfg.episodes, cfg.max_steps,
                                       cfg.clearance_reach)
@@ -591,7 +597,7 @@ def parse(argv: Sequence[str]) -> EvalConfig:
         scenario_list = scenarios_lib.resolve(cfg.scenarios, map_settings(cfg))
         for scenario in scenario_list:
             if scenario.map_file:  # read it now: a bad map is an error before anything heavy runs
-                scenarios_lib.map_grid(scenario, shape.map)
+                scenarios_lib.map_cells(scenario, shape.map)
     except ValueError as err:
         raise UsageError(str(err)) from None
     names = [s.name for s in scenario_list]

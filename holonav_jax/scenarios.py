@@ -6,8 +6,9 @@ fixes the maps, their start and goal, and the list of per-episode crowd seeds, s
 exactly the same episodes. Add a scenario by adding an entry to `SCENARIOS`; the evaluator needs no
 change. `map:<file.yaml>` in a scenario list evaluates on a ROS map_server map instead (`on_map`).
 
-Every scenario shares one static environment shape (`eval_env_config`), so switching scenarios never
-recompiles a planner: only `EnvParams` (the stage table row and the level pool) changes.
+Every built-in scenario shares one static environment shape (`eval_env_config`), so switching scenarios
+never recompiles a planner: only `EnvParams` (the stage table row and the level pool) changes. A ROS map
+larger than that shape's 20 m square runs in a larger square (`map_cells`), compiled once more.
 
 Interpretation (the paper does not give numbers): obstacles in the "N obstacles" scenarios are the
 moving ones (the paper moves them with Pedsim), on a 20 m outdoor map with a few static obstacles;
@@ -67,6 +68,11 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
 MAX_DYNAMIC = 20
 MAX_MAPS = 4
 MAP_PREFIX = "map:"  # in a scenario list, `map:<file.yaml>` is a scenario on that ROS map
+# A ROS map larger than the shared square runs in a square grown in steps of MAP_SIZE_STEP cells (each
+# size compiles every planner once more), up to MAX_MAP_CELLS: building its levels holds the distance
+# transform's O(cells^3) intermediate (measured peak memory: 3.2 GB at 600 cells, 12.8 GB at 1000).
+MAP_SIZE_STEP = 100
+MAX_MAP_CELLS = 600
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,13 +118,16 @@ def resolve(names: str, map_settings: MapScenarioSettings = MapScenarioSettings(
     return out
 
 
-def eval_env_config(agent: int, episode_steps: int, base: EnvConfig | None = None) -> EnvConfig:
-    """The static environment every scenario runs in (for `agent`'s observation)."""
+def eval_env_config(agent: int, episode_steps: int, base: EnvConfig | None = None,
+                    map_size: int | None = None) -> EnvConfig:
+    """The static environment a scenario runs in (for `agent`'s observation): the one every built-in
+    scenario shares, or with a map of `map_size` cells a side (`map_cells(scenario)`, for a large ROS map)."""
     base = base or EnvConfig()
     crowd = dataclasses.replace(base.crowd, max_dynamic=max(base.crowd.max_dynamic, MAX_DYNAMIC))
     num_spawn = max(base.map.num_spawn_points, crowd.max_dynamic)
+    shape = dataclasses.replace(base.map, num_spawn_points=num_spawn, size=map_size or base.map.size)
     return dataclasses.replace(base, agent=agent, stage=1, episode_steps=episode_steps, pool_size=MAX_MAPS,
-                               crowd=crowd, map=dataclasses.replace(base.map, num_spawn_points=num_spawn)).validate()
+                               crowd=crowd, map=shape).validate()
 
 
 def check(scenario: Scenario) -> None:
@@ -132,22 +141,49 @@ def check(scenario: Scenario) -> None:
                          f"{scenario.goal_distance_min}, {scenario.goal_distance_max}")
 
 
-def map_grid(scenario: Scenario, shape: MapConfig) -> np.ndarray:
-    """bool[size, size]: the occupancy grid of a `map:<file>` scenario in the environment's map `shape`
-    (`ros_map.fit`); ValueError names the file and what does not fit."""
+def _load_map(scenario: Scenario):
     from holonav_jax import ros_map
 
-    name = f"scenarios: {MAP_PREFIX}{scenario.map_file}"
     try:
-        m = ros_map.load(scenario.map_file)
+        return ros_map.load(scenario.map_file)
     except ValueError as err:  # MapFileError
-        raise ValueError(f"{name}: {err}") from None
-    rows, cols = m.occupied.shape
-    if max(ros_map.resampled_shape(m, shape.resolution)) > shape.size:
-        raise ValueError(f"{name}: the map is {cols * m.resolution:g} x {rows * m.resolution:g} m "
-                         f"({cols} x {rows} cells of {m.resolution} m), larger than the evaluation's "
-                         f"{shape.size * shape.resolution:g} m square ({shape.size} cells of {shape.resolution} m): "
+        raise ValueError(f"scenarios: {MAP_PREFIX}{scenario.map_file}: {err}") from None
+
+
+def map_cells(scenario: Scenario, base: MapConfig | None = None) -> int:
+    """Cells a side of the square `scenario` runs in: `base.size` (default the shared evaluation shape's,
+    200 cells of 0.1 m) for a built-in scenario or a map that fits it; for a larger ROS map the smallest
+    multiple of MAP_SIZE_STEP cells that holds it resampled to `base.resolution`. ValueError, naming the
+    file and its size in metres, for a map larger than MAX_MAP_CELLS cells."""
+    base = base or EnvConfig().map
+    return _square_cells(scenario, _load_map(scenario), base) if scenario.map_file else base.size
+
+
+def _square_cells(scenario: Scenario, m, base: MapConfig) -> int:
+    from holonav_jax import ros_map
+
+    needed = max(ros_map.resampled_shape(m, base.resolution))
+    if needed > MAX_MAP_CELLS:
+        rows, cols = m.occupied.shape
+        raise ValueError(f"scenarios: {MAP_PREFIX}{scenario.map_file}: the map is {cols * m.resolution:g} x "
+                         f"{rows * m.resolution:g} m ({cols} x {rows} cells of {m.resolution} m), larger than the "
+                         f"largest evaluation square, {MAX_MAP_CELLS * base.resolution:g} m ({MAX_MAP_CELLS} cells "
+                         f"of {base.resolution} m; building it takes memory growing with the cube of its side): "
                          "crop it")
+    return max(base.size, -(-needed // MAP_SIZE_STEP) * MAP_SIZE_STEP)
+
+
+def map_grid(scenario: Scenario, shape: MapConfig) -> np.ndarray:
+    """bool[size, size]: the occupancy grid of a `map:<file>` scenario in an environment's map `shape`
+    (`ros_map.fit`; `size` = `map_cells(scenario)`). ValueError names the file and what does not fit."""
+    from holonav_jax import ros_map
+
+    m = _load_map(scenario)
+    cells = _square_cells(scenario, m, shape)
+    if cells != shape.size:
+        raise ValueError(f"scenarios: {MAP_PREFIX}{scenario.map_file} runs in a square of {cells} cells, not "
+                         f"map.size = {shape.size}: build its environment with "
+                         "eval_env_config(..., map_size=map_cells(scenario))")
     return ros_map.fit(m, shape.size, shape.resolution)
 
 

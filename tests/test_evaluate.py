@@ -179,14 +179,16 @@ def test_same_seeds_give_identical_numbers(cli_out, tmp_path):
         assert want and _rows(tmp_path / name) == want, name
 
 
-def _room(folder: Path, resolution: float = 0.1) -> Path:
-    """A 10 x 8 m room with a wall across it (a 2 m gap at its right end), written as a ROS map."""
+def _room(folder: Path, resolution: float = 0.1, left: float = 0.0) -> Path:
+    """A 10 x 8 m room with a wall across it (a 2 m gap at its right end), `left` m of occupied cells to
+    its left, written as a ROS map."""
     from holonav_jax import ros_map
 
     cells = round(0.1 / resolution)
     room = np.zeros((80 * cells, 100 * cells), bool)
     room[0, :] = room[-1, :] = room[:, 0] = room[:, -1] = True
     room[40 * cells, :80 * cells] = True
+    room = np.hstack([np.ones((80 * cells, round(left / resolution)), bool), room])
     ros_map.save(folder / "room.yaml", room, resolution)
     return folder / "room.yaml"
 
@@ -195,18 +197,24 @@ def _room(folder: Path, resolution: float = 0.1) -> Path:
 def test_a_ros_map_scenario_runs_its_levels_on_that_map(tmp_path):
     """`scenarios=map:room.yaml`: every level of the scenario lies on the map (`NavEnv.params_on_map`), with
     free starts and goals at the asked distances and plans round the wall, and the CLI evaluates a planner
-    on it (the DWA rollout of the other tests)."""
+    on it (the DWA rollout of the other tests). The map is 24.5 m wide, its room at x = 14.5..24.5 m, so
+    it runs in a 30 m square: the CLI run has both shapes."""
     from holonav_jax import ros_map
 
-    path = _room(tmp_path, 0.05)  # 5 cm cells: the evaluation's 10 cm cells are resampled from them
+    path = _room(tmp_path, 0.05, left=14.5)  # 5 cm cells: the evaluation's 10 cm cells are resampled from them
     (tmp_path / "ref").mkdir()
     settings = scenarios.MapScenarioSettings(dynamic=3, goal_distance_min=4.0, goal_distance_max=7.0)
     scenario = scenarios.on_map(str(path), settings)
-    env = evaluate.env_for(2, STEPS)
+    assert scenarios.map_cells(scenario) == 300 and scenarios.map_cells(scenarios.SCENARIOS["obs5"]) == 200
+    env = evaluate.env_for(2, STEPS, 300)
+    with pytest.raises(ValueError, match="runs in a square of 300 cells, not map.size = 200"):
+        scenarios.build_params(evaluate.env_for(2, STEPS), scenario)
     params = scenarios.build_params(env, scenario)
-    grid = ros_map.fit(ros_map.load(_room(tmp_path / "ref")), env.config.map.size, env.config.map.resolution)
+    grid = ros_map.fit(ros_map.load(_room(tmp_path / "ref", left=14.5)), 300, env.config.map.resolution)
+    assert grid.shape == (300, 300) and grid[:, :146].all() and not grid[1:40, 146:244].any()  # the room's left half
     levels = jax.device_get(params.pool.levels)
     assert np.all(levels.occupied == grid) and np.all(levels.known == grid) and np.all(levels.valid)
+    assert np.any(np.concatenate([levels.start[:, 0], levels.goal[:, 0]]) > 20.0)  # beyond the shared 20 m square
     jitter = env.config.map.start_jitter * 0.1 * np.sqrt(2.0)
     for start, goal in zip(levels.start, levels.goal):
         assert not grid[int(start[1] / 0.1), int(start[0] / 0.1)]
@@ -230,9 +238,10 @@ def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
     from holonav_jax import ros_map
 
     fine = _room(tmp_path)
-    ros_map.save(tmp_path / "hall.yaml", np.zeros((50, 420), bool), 0.05)  # 21 m long: beyond the 20 m square
+    ros_map.save(tmp_path / "hall.yaml", np.zeros((50, 1220), bool), 0.05)  # 61 m long: beyond the 60 m square
     for args, name in ((["scenarios=map:nowhere.yaml"], "nowhere.yaml"),
-                       ([f"scenarios=map:{tmp_path / 'hall.yaml'}"], "21 x 2.5 m (420 x 50 cells of 0.05 m), larger"),
+                       ([f"scenarios=map:{tmp_path / 'hall.yaml'}"],
+                        "61 x 2.5 m (1220 x 50 cells of 0.05 m), larger than the largest evaluation square, 60 m"),
                        ([f"scenarios=map:{fine}", "map_dynamic=50"], "map_dynamic"),
                        ([f"scenarios=map:{fine}", "map_goal_distance_min=12"], "map_goal_distance_min")):
         # (one cheap planner and episode, in case one of them did run)

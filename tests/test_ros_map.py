@@ -165,3 +165,53 @@ def test_fit_names_the_setting_that_does_not_match(tmp_path):
     huge = m._replace(resolution=50.0)  # e.g. a typo for 0.05: refused before 15,000 x 25,000 cells are built
     with pytest.raises(ValueError, match="map.size: the map is 15000 x 25000 cells"):
         ros_map.fit(huge, 200, 0.1)
+
+
+@pytest.mark.parametrize("width_cells, resolution, square", [
+    (400, 0.05, 200),  # 20 m: the shared 20 m square
+    (50, 0.1, 200),  # a small map still runs in the shared square
+    (401, 0.05, 300),  # 20.05 m: 201 cells of 0.1 m, the next step of 100 cells
+    (300, 0.1, 300),
+    (700, 0.05, 400),  # 35 m
+    (600, 0.1, 600),  # 60 m: the largest square
+])
+def test_a_map_scenario_runs_in_the_smallest_square_step_that_holds_it(tmp_path, width_cells, resolution, square):
+    from holonav_jax import scenarios
+
+    ros_map.save(tmp_path / "hall.yaml", np.zeros((30, width_cells), bool), resolution)
+    scenario = scenarios.on_map(str(tmp_path / "hall.yaml"))
+    assert scenarios.map_cells(scenario) == square
+    assert scenarios.eval_env_config(2, 10, map_size=square).map.size == square
+
+
+def test_a_map_beyond_the_largest_square_is_refused_in_metres(tmp_path):
+    from holonav_jax import scenarios
+
+    ros_map.save(tmp_path / "hall.yaml", np.zeros((30, 1201), bool), 0.05)  # 60.05 m: 601 cells of 0.1 m
+    with pytest.raises(ValueError, match=r"hall.yaml: the map is 60.05 x 1.5 m .* largest evaluation square, 60 m"):
+        scenarios.map_cells(scenarios.on_map(str(tmp_path / "hall.yaml")))
+
+
+def test_the_office_map_of_the_experiments_is_one_room_for_the_robot(tmp_path):
+    """experiments/office_map.py: every cell the robot's centre may occupy (farther than its radius from
+    a wall) is reachable from every other one (no door too narrow or closed), and the file reads back."""
+    from collections import deque
+
+    from experiments import office_map
+    from holonav_jax import maps
+    from holonav_jax.config import RobotConfig
+
+    assert office_map.main([str(tmp_path / "office.yaml"), "--resolution", "0.1"]) == 0
+    grid = ros_map.load(tmp_path / "office.yaml").occupied
+    assert grid.shape == (300, 400) and grid[0].all() and grid[:, -1].all()
+    free = np.asarray(maps.distance_transform(grid, 0.1)) > RobotConfig().radius
+    seen = np.zeros_like(free)
+    queue = deque([tuple(np.argwhere(free)[0])])
+    seen[queue[0]] = True
+    while queue:
+        r, c = queue.popleft()
+        for nr, nc in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+            if 0 <= nr < free.shape[0] and 0 <= nc < free.shape[1] and free[nr, nc] and not seen[nr, nc]:
+                seen[nr, nc] = True
+                queue.append((nr, nc))
+    assert free.sum() > 0.7 * grid.size and np.array_equal(seen, free)

@@ -459,7 +459,8 @@ def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 7))
+    width, height = scenarios_lib.extent(scenario, res)
+    fig, ax = plt.subplots(figsize=(7, min(max(7 * height / width, 3.5), 10)))
     ax.imshow(occupied, origin="lower", cmap="Greys", extent=(0, occupied.shape[1] * res, 0, occupied.shape[0] * res),
               alpha=0.6)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -481,9 +482,8 @@ def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str,
         ax.annotate(f"{len(track) * dt:.0f} s", track[-1], fontsize=6, color="tab:red")
     ax.plot(*start[0, :2], "s", color="k", ms=6, label="start")
     ax.plot(*goal, "*", color="k", ms=12, label="goal")
-    side = scenario.size * res
-    ax.set_xlim(0, side)
-    ax.set_ylim(0, side)
+    ax.set_xlim(0, width)
+    ax.set_ylim(0, height)
     ax.set_aspect("equal")
     ax.set_title(f"{scenario.name}: {scenario.description}\nobstacle tracks red; times in s; "
                  "tracks as long as the first planner's episode", fontsize=8)

@@ -173,6 +173,17 @@ def _square_cells(scenario: Scenario, m, base: MapConfig) -> int:
     return max(base.size, -(-needed // MAP_SIZE_STEP) * MAP_SIZE_STEP)
 
 
+def extent(scenario: Scenario, resolution: float) -> tuple[float, float]:
+    """(width, height) in m of the area a scenario's levels lie in: its square of `size` cells, or its
+    ROS map resampled to cells of `resolution` m (the rest of the environment's square is occupied)."""
+    from holonav_jax import ros_map
+
+    if not scenario.map_file:
+        return scenario.size * resolution, scenario.size * resolution
+    rows, cols = ros_map.resampled_shape(_load_map(scenario), resolution)
+    return cols * resolution, rows * resolution
+
+
 def map_grid(scenario: Scenario, shape: MapConfig) -> np.ndarray:
     """bool[size, size]: the occupancy grid of a `map:<file>` scenario in an environment's map `shape`
     (`ros_map.fit`; `size` = `map_cells(scenario)`). ValueError names the file and what does not fit."""

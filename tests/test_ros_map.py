@@ -167,21 +167,24 @@ def test_fit_names_the_setting_that_does_not_match(tmp_path):
         ros_map.fit(huge, 200, 0.1)
 
 
-@pytest.mark.parametrize("width_cells, resolution, square", [
-    (400, 0.05, 200),  # 20 m: the shared 20 m square
-    (50, 0.1, 200),  # a small map still runs in the shared square
-    (401, 0.05, 300),  # 20.05 m: 201 cells of 0.1 m, the next step of 100 cells
-    (300, 0.1, 300),
-    (700, 0.05, 400),  # 35 m
-    (600, 0.1, 600),  # 60 m: the largest square
+@pytest.mark.parametrize("width_cells, resolution, square, extent", [
+    (400, 0.05, 200, (20.0, 1.5)),  # 20 m: the shared 20 m square
+    (50, 0.1, 200, (5.0, 3.0)),  # a small map still runs in the shared square
+    (401, 0.05, 300, (20.1, 1.5)),  # 20.05 m: 201 cells of 0.1 m, the next step of 100 cells
+    (300, 0.1, 300, (30.0, 3.0)),
+    (700, 0.05, 400, (35.0, 1.5)),  # 35 m
+    (600, 0.1, 600, (60.0, 3.0)),  # 60 m: the largest square
 ])
-def test_a_map_scenario_runs_in_the_smallest_square_step_that_holds_it(tmp_path, width_cells, resolution, square):
+def test_a_map_scenario_runs_in_the_smallest_square_step_that_holds_it(tmp_path, width_cells, resolution, square,
+                                                                        extent):
     from holonav_jax import scenarios
 
-    ros_map.save(tmp_path / "hall.yaml", np.zeros((30, width_cells), bool), resolution)
+    ros_map.save(tmp_path / "hall.yaml", np.zeros((30, width_cells), bool), resolution)  # 30 rows
     scenario = scenarios.on_map(str(tmp_path / "hall.yaml"))
     assert scenarios.map_cells(scenario) == square
     assert scenarios.eval_env_config(2, 10, map_size=square).map.size == square
+    assert np.allclose(scenarios.extent(scenario, 0.1), extent)  # the trajectory figure's limits
+    assert scenarios.extent(scenarios.SCENARIOS["obs5"], 0.1) == pytest.approx((20.0, 20.0))
 
 
 def test_a_map_beyond_the_largest_square_is_refused_in_metres(tmp_path):

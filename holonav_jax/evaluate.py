@@ -505,6 +505,20 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
         return env_for(agent, cfg.max_steps, map_size)
 
     loaded = [load_policy(n, env_for_agent) for n in names]
+    built: dict = {}
+
+    def params_for(env, scenario):  # the same environment and scenario: the same params, built once
+        if (env, scenario) not in built:
+            try:
+                built[env, scenario] = scenarios_lib.build_params(env, scenario)
+            except RuntimeError as err:  # params_on_map: no start-goal pair at the distances asked
+                raise UsageError(f"scenarios: {scenario.name}: {err} (map_goal_distance_min/max beyond the "
+                                 "map?)") from None
+        return built[env, scenario]
+
+    for scenario in scenario_list:  # a ROS map without room for its levels: an error before any rollout
+        if scenario.map_file:
+            params_for(env_for_agent(loaded[0].agent, scenarios_lib.map_cells(scenario)), scenario)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
@@ -519,7 +533,7 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
                     for n, p in zip(names, loaded)]
         for policy in policies:
             env = env_for_agent(policy.agent, cells)
-            params = scenarios_lib.build_params(env, scenario)
+            params = params_for(env, scenario)
             start, rec = run_episodes(env, params, policy, scenario, cfg.episodes, cfg.max_steps,
                                       cfg.clearance_reach)
             shortest = shortest_paths(env, params, scenario, np.asarray(start))

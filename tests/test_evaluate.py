@@ -234,6 +234,20 @@ def test_a_ros_map_scenario_runs_its_levels_on_that_map(tmp_path):
     assert (out / "trajectories_map_room.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.xdist_group("evaluation")
+def test_a_ros_map_without_room_for_the_goal_distances_exits_2_before_any_rollout(tmp_path, capsys):
+    """The 10 x 8 m room holds no start 15-20 m from a goal: `params_on_map` finds none, and the CLI says
+    so (exit 2) before any planner runs; nothing is written. (The room test's map and steps: its
+    compiled level generation is reused.)"""
+    path = _room(tmp_path, left=14.5)
+    out = tmp_path / "eval"
+    assert evaluate.main(["planners=dwa", f"scenarios=obs5,map:{path}", "episodes=1", f"max_steps={STEPS}",
+                          "map_goal_distance_min=15", "map_goal_distance_max=20", f"out={out}"]) == 2
+    err = capsys.readouterr().err
+    assert "scenarios: map_room: params_on_map: for 4 of 4 levels no free start" in err
+    assert "map_goal_distance_min/max beyond the map?" in err and not out.exists()
+
+
 def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
     from holonav_jax import ros_map
 

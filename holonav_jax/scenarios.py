@@ -70,7 +70,7 @@ MAX_MAPS = 4
 MAP_PREFIX = "map:"  # in a scenario list, `map:<file.yaml>` is a scenario on that ROS map
 # A ROS map larger than the shared square runs in a square grown in steps of MAP_SIZE_STEP cells (each
 # size compiles every planner once more), up to MAX_MAP_CELLS: building its levels holds the distance
-# transform's O(cells^3) intermediate (measured peak memory: 3.2 GB at 600 cells, 12.8 GB at 1000).
+# transform's O(cells^3) intermediate (peak memory 3.1 GB at 600 cells, 12.2 GB at 1000: bench_map_pool.py).
 MAP_SIZE_STEP = 100
 MAX_MAP_CELLS = 600
 

@@ -1,4 +1,4 @@
-planners: runs/a1_s0_v19,runs/a2_s0_v19,runs/a1_s1_v19,runs/a2_s1_v19
+planners: runs/a1_s0_v19,runs/a2_s0_v19,runs/a1_s1_v19,runs/a2_s1_v19,runs/a1_s2_v19,runs/a2_s2_v19
 scenarios: all
 map_dynamic: 5
 map_goal_distance_min: 3.0

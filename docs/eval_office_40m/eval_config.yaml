@@ -7,4 +7,5 @@ map_goal_distance_max: 20.0
 episodes: 150
 merged_from:
 - eval_office_agents
+- eval_office_agents4_6
 - eval_office_classic

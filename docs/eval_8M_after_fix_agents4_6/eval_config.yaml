@@ -1,0 +1,11 @@
+planners: runs/a4_s0_v19,runs/a6_s0_v19
+scenarios: all
+map_dynamic: 5
+map_goal_distance_min: 3.0
+map_goal_distance_max: 10.0
+episodes: 150
+max_steps: 600
+max_collisions: 0
+clearance_reach: 5.0
+out: docs/eval_8M_after_fix_agents4_6
+progress: log

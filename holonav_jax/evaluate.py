@@ -62,7 +62,10 @@ CLEARANCE_REACH = 5.0
 # (experiments/merge_eval.py) only when they match: they change the episodes or a metric.
 SETTINGS_FILE = "eval_config.yaml"
 COMPARABLE_SETTINGS = ("max_steps", "max_collisions", "clearance_reach", "map_dynamic", "map_goal_distance_min",
-                       "map_goal_distance_max")
+                       "map_goal_distance_max", "straight_turn_rad")
+# robot.STRAIGHT_TURN_RAD (rad per step), recorded since 2026-12-17 (experiments/eval_straight_threshold.py
+# changes it); folders written before it was recorded all ran on the step fixed that day, with this value.
+STRAIGHT_TURN_RAD_UNRECORDED = 1e-3
 CLASSIC = ("dwa", "dwa_ros", "mppi", "teb")
 LABELS = {"dwa": "DWA", "dwa_ros": "DWA (ROS defaults)", "mppi": "MPPI (MPC)", "teb": "TEB-like (JAX)"}
 
@@ -380,11 +383,14 @@ def write_settings(out: Path, settings: dict) -> None:
 
 
 def read_settings(folder: Path) -> dict | None:
-    """The settings of an evaluation folder (`write_settings`), None for one written before they were kept."""
+    """The settings of an evaluation folder (`write_settings`), None for one written before they were kept;
+    `straight_turn_rad` filled in where it was not yet recorded."""
     import yaml
 
     path = Path(folder) / SETTINGS_FILE
-    return yaml.safe_load(path.read_text()) if path.is_file() else None
+    if not path.is_file():
+        return None
+    return {"straight_turn_rad": STRAIGHT_TURN_RAD_UNRECORDED, **yaml.safe_load(path.read_text())}
 
 
 def write_episodes(out: Path, rows: list[dict]) -> None:
@@ -497,6 +503,7 @@ def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str,
 def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
     """Run everything `cfg` asks for; returns the result rows (also written to `cfg.out`)."""
     from holonav_jax import metrics as metrics_lib
+    from holonav_jax import robot
 
     names = [p.strip() for p in cfg.planners.split(",") if p.strip()]
     scenario_list = scenarios_lib.resolve(cfg.scenarios, map_settings(cfg))
@@ -551,7 +558,7 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
                           env.config.robot.dt, env.config.map.resolution)
     write_results(out, rows)
     write_episodes(out, episode_rows)
-    write_settings(out, dataclasses.asdict(cfg))
+    write_settings(out, {**dataclasses.asdict(cfg), "straight_turn_rad": robot.STRAIGHT_TURN_RAD})
     (out / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list],
                                              {s.name: s.description for s in scenario_list}))
     bar_charts(out, rows, labels, [s.name for s in scenario_list])

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import csv
+import shutil
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
+import yaml
 
 from experiments import merge_eval
-from holonav_jax import cli, evaluate, metrics, scenarios
+from holonav_jax import cli, evaluate, metrics, robot, scenarios
 from holonav_jax.train_config import TrainConfig
 from tests import oracles
 
@@ -158,6 +160,18 @@ def test_merge_refuses_results_of_other_settings(cli_out, tmp_path, capsys):
     evaluate.write_settings(other, {**evaluate.read_settings(out), "clearance_reach": 2.0})
     assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 2
     assert "clearance_reach differs" in capsys.readouterr().err and not (tmp_path / "merged").exists()
+    # the step's straight-line threshold is recorded, and another one (the old step) is refused
+    assert yaml.safe_load((out / evaluate.SETTINGS_FILE).read_text())["straight_turn_rad"] == robot.STRAIGHT_TURN_RAD
+    evaluate.write_settings(other, {**evaluate.read_settings(out), "straight_turn_rad": 1e-7})
+    assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 2
+    assert "straight_turn_rad differs" in capsys.readouterr().err and not (tmp_path / "merged").exists()
+    # a folder from before it was recorded ran on today's step: comparable
+    unrecorded = {k: v for k, v in evaluate.read_settings(out).items() if k != "straight_turn_rad"}
+    evaluate.write_settings(other, unrecorded)
+    assert evaluate.read_settings(other)["straight_turn_rad"] == evaluate.STRAIGHT_TURN_RAD_UNRECORDED
+    assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 0
+    capsys.readouterr()
+    shutil.rmtree(tmp_path / "merged")
     (other / evaluate.SETTINGS_FILE).unlink()
     assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 0
     assert f"{other} have no eval_config.yaml" in capsys.readouterr().out

@@ -1,0 +1,12 @@
+planners: runs/a1_s0_v19,runs/a2_s0_v19,runs/a1_s1_v19,runs/a2_s1_v19,runs/a1_s2_v19,runs/a2_s2_v19,runs/a4_s0_v19,runs/a6_s0_v19,runs/a1_s2_s5,runs/a1_s2_pre,runs/a2_s2_s5,runs/a2_s2_pre
+scenarios: all
+map_dynamic: 5
+map_goal_distance_min: 3.0
+map_goal_distance_max: 10.0
+episodes: 150
+max_steps: 600
+max_collisions: 0
+clearance_reach: 5.0
+out: docs/eval_8M_old_step
+progress: log
+straight_turn_rad: 1.0e-07

@@ -13,7 +13,7 @@ scenario, like the paper's), `bars_<metric>.png`, and
 poses with time stamps, obstacle tracks with start and end times).
 
 Scenarios: the built-in ones (`scenarios.SCENARIOS`, or `all`) and `map:<file.yaml>`, a ROS map_server
-map (resampled to 0.1 m cells, at most 60 m a side; one larger than 20 m runs in a larger square, for
+map (resampled to 0.1 m cells, at most 100 m a side; one larger than 20 m runs in a larger square, for
 which every planner compiles once more) with `map_dynamic` pedestrians and start-goal pairs
 `map_goal_distance_min`..`map_goal_distance_max` m apart, named `map_<file stem>` in the results.
 

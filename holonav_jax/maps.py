@@ -164,24 +164,53 @@ def generate_grids(key: jax.Array, cfg: MapConfig, stage: StageRow) -> Grids:
     return Grids(known=known, occupied=known | unknown_obs)
 
 
-def distance_transform(occupied: jax.Array, resolution: float) -> jax.Array:
+# Elements of the distance transform's largest intermediate (f32, 64 MB): a grid whose one-shot passes
+# would hold more runs them in blocks of rows of this size. Every level of the default 200-cell square fits
+# in one block (200^3 = 8 M), so training's pool builder keeps its one-shot program; a 600-cell ROS map runs
+# in blocks of 46 rows instead of holding 0.9 GB per pass. Blocking cannot change a value (a min is exact).
+DISTANCE_BLOCK_ELEMENTS = 2**24
+
+
+def _rows_per_block(rows: int, row_elements: int, block_elements: int) -> int:
+    return max(1, min(rows, block_elements // max(row_elements, 1)))
+
+
+def _min_over_rows(row_fn, xs, row_elements: int, block_elements: int) -> jax.Array:
+    """`row_fn(xs)` (a reduction per leading row of the pytree `xs`, `row_elements` intermediate elements
+    per row), in one shot if that fits `block_elements`, else `jax.lax.map` over blocks of rows."""
+    rows = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    block = _rows_per_block(rows, row_elements, block_elements)
+    if block >= rows:
+        return row_fn(xs)
+    one_row = lambda x: row_fn(jax.tree_util.tree_map(lambda leaf: leaf[None], x))[0]  # noqa: E731
+    return jax.lax.map(one_row, xs, batch_size=block)
+
+
+def distance_transform(occupied: jax.Array, resolution: float,
+                       block_elements: int = DISTANCE_BLOCK_ELEMENTS) -> jax.Array:
     """f32[H, W]: exact Euclidean distance (metres) from each cell centre to the nearest occupied cell
     (the cell as a square box, so an occupied cell reads 0 and its free neighbour res / 2). `inf` if the
     grid has no occupied cell.
 
     Separable: the squared box gap is `gap(dr)^2 + gap(dc)^2` with `gap(d) = max(|d| - 1/2, 0)` cells,
-    so a column pass followed by a row pass is exact. O(H * W * (H + W)); meant for level creation.
+    so a column pass followed by a row pass is exact. O(H * W * (H + W)) work; meant for level creation.
+    Each pass holds at most `block_elements` (static) intermediate elements, in blocks of output rows
+    where the whole [H, H, W] / [H, W, W] intermediate would be larger.
     """
     h, w = occupied.shape
     big = jnp.float32(1e12)
 
-    def gap2(n):
+    def gap2(rows, n):
         d = jnp.arange(n, dtype=jnp.float32)
-        g = jnp.maximum(jnp.abs(d[:, None] - d[None, :]) - 0.5, 0.0)
-        return g * g  # [n, n]: gap^2 between index i and j
+        g = jnp.maximum(jnp.abs(rows.astype(jnp.float32)[:, None] - d[None, :]) - 0.5, 0.0)
+        return g * g  # [len(rows), n]: gap^2 between index rows[i] and j
 
     # Column pass: g[r, c] = min over occupied rows r' of gap(r - r')^2.
-    col = jnp.min(jnp.where(occupied[None, :, :], gap2(h)[:, :, None], big), axis=1)  # [H, W]
+    col = _min_over_rows(
+        lambda r: jnp.min(jnp.where(occupied[None, :, :], gap2(r, h)[:, :, None], big), axis=1),
+        jnp.arange(h), h * w, block_elements)  # [H, W]
     # Row pass: D[r, c] = min over c' of gap(c - c')^2 + g[r, c'].
-    d2 = jnp.min(col[:, None, :] + gap2(w)[None, :, :], axis=2)
+    gap_cols = gap2(jnp.arange(w), w)
+    d2 = _min_over_rows(lambda g: jnp.min(g[:, None, :] + gap_cols[None, :, :], axis=2),
+                        col, w * w, block_elements)
     return jnp.where(d2 >= big, jnp.inf, jnp.sqrt(d2) * resolution)

@@ -69,10 +69,11 @@ MAX_DYNAMIC = 20
 MAX_MAPS = 4
 MAP_PREFIX = "map:"  # in a scenario list, `map:<file.yaml>` is a scenario on that ROS map
 # A ROS map larger than the shared square runs in a square grown in steps of MAP_SIZE_STEP cells (each
-# size compiles every planner once more), up to MAX_MAP_CELLS: building its levels holds the distance
-# transform's O(cells^3) intermediate (peak memory 3.1 GB at 600 cells, 12.2 GB at 1000: bench_map_pool.py).
+# size compiles every planner once more), up to MAX_MAP_CELLS: building its levels takes memory growing
+# with the square's area (peak 2.1 GB at 600 cells, 4.9 GB at 1000: experiments/bench_map_pool.py), and
+# a 100 m evaluation of agent 1 and DWA peaked at 5.5 GB.
 MAP_SIZE_STEP = 100
-MAX_MAP_CELLS = 600
+MAX_MAP_CELLS = 1000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,7 +169,7 @@ def _square_cells(scenario: Scenario, m, base: MapConfig) -> int:
         raise ValueError(f"scenarios: {MAP_PREFIX}{scenario.map_file}: the map is {cols * m.resolution:g} x "
                          f"{rows * m.resolution:g} m ({cols} x {rows} cells of {m.resolution} m), larger than the "
                          f"largest evaluation square, {MAX_MAP_CELLS * base.resolution:g} m ({MAX_MAP_CELLS} cells "
-                         f"of {base.resolution} m; building it takes memory growing with the cube of its side): "
+                         f"of {base.resolution} m; building it takes memory growing with its area): "
                          "crop it")
     return max(base.size, -(-needed // MAP_SIZE_STEP) * MAP_SIZE_STEP)
 

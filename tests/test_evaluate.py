@@ -266,10 +266,10 @@ def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
     from holonav_jax import ros_map
 
     fine = _room(tmp_path)
-    ros_map.save(tmp_path / "hall.yaml", np.zeros((50, 1220), bool), 0.05)  # 61 m long: beyond the 60 m square
+    ros_map.save(tmp_path / "hall.yaml", np.zeros((50, 2020), bool), 0.05)  # 101 m long: beyond the 100 m square
     for args, name in ((["scenarios=map:nowhere.yaml"], "nowhere.yaml"),
                        ([f"scenarios=map:{tmp_path / 'hall.yaml'}"],
-                        "61 x 2.5 m (1220 x 50 cells of 0.05 m), larger than the largest evaluation square, 60 m"),
+                        "101 x 2.5 m (2020 x 50 cells of 0.05 m), larger than the largest evaluation square, 100 m"),
                        ([f"scenarios=map:{fine}", "map_dynamic=50"], "map_dynamic"),
                        ([f"scenarios=map:{fine}", "map_goal_distance_min=12"], "map_goal_distance_min")):
         # (one cheap planner and episode, in case one of them did run)

@@ -25,6 +25,21 @@ def test_distance_transform_matches_brute_force():
     assert np.all(np.isinf(np.asarray(maps.distance_transform(jnp.zeros((5, 5), bool), 0.1))))
 
 
+def test_distance_transform_in_blocks_is_the_one_shot_transform():
+    """A budget of 3 column-pass rows (4 row-pass rows) a block, with remainders, on a non-square grid:
+    the same values bit for bit as one block, and the brute force's."""
+    grid = np.random.default_rng(1).random((23, 17)) < 0.05
+    grid[5, 3] = True
+    budget = 3 * 23 * 17
+    assert maps._rows_per_block(23, 23 * 17, budget) == 3 and maps._rows_per_block(23, 17 * 17, budget) == 4
+    blocked = np.asarray(maps.distance_transform(jnp.asarray(grid), 0.1, block_elements=budget))
+    whole = np.asarray(maps.distance_transform(jnp.asarray(grid), 0.1))
+    np.testing.assert_array_equal(blocked, whole)
+    np.testing.assert_allclose(blocked, oracles.distance_transform(grid, 0.1), atol=1e-6)
+    empty = maps.distance_transform(jnp.zeros((9, 4), bool), 0.1, block_elements=10)
+    assert np.all(np.isinf(np.asarray(empty)))
+
+
 @pytest.fixture(scope="module")
 def pools():
     """An 8-level pool of every stage, from one compiled builder."""

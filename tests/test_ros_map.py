@@ -173,7 +173,8 @@ def test_fit_names_the_setting_that_does_not_match(tmp_path):
     (401, 0.05, 300, (20.1, 1.5)),  # 20.05 m: 201 cells of 0.1 m, the next step of 100 cells
     (300, 0.1, 300, (30.0, 3.0)),
     (700, 0.05, 400, (35.0, 1.5)),  # 35 m
-    (600, 0.1, 600, (60.0, 3.0)),  # 60 m: the largest square
+    (600, 0.1, 600, (60.0, 3.0)),  # 60 m
+    (2000, 0.05, 1000, (100.0, 1.5)),  # 100 m: the largest square
 ])
 def test_a_map_scenario_runs_in_the_smallest_square_step_that_holds_it(tmp_path, width_cells, resolution, square,
                                                                         extent):
@@ -190,8 +191,8 @@ def test_a_map_scenario_runs_in_the_smallest_square_step_that_holds_it(tmp_path,
 def test_a_map_beyond_the_largest_square_is_refused_in_metres(tmp_path):
     from holonav_jax import scenarios
 
-    ros_map.save(tmp_path / "hall.yaml", np.zeros((30, 1201), bool), 0.05)  # 60.05 m: 601 cells of 0.1 m
-    with pytest.raises(ValueError, match=r"hall.yaml: the map is 60.05 x 1.5 m .* largest evaluation square, 60 m"):
+    ros_map.save(tmp_path / "hall.yaml", np.zeros((30, 2001), bool), 0.05)  # 100.05 m: 1001 cells of 0.1 m
+    with pytest.raises(ValueError, match=r"hall.yaml: the map is 100.05 x 1.5 m .* largest evaluation square, 100 m"):
         scenarios.map_cells(scenarios.on_map(str(tmp_path / "hall.yaml")))
 
 

@@ -164,9 +164,9 @@ def generate_grids(key: jax.Array, cfg: MapConfig, stage: StageRow) -> Grids:
     return Grids(known=known, occupied=known | unknown_obs)
 
 
-# Elements of the distance transform's largest intermediate (f32, 64 MB): a grid whose one-shot passes
-# would hold more runs them in blocks of rows of this size. Every level of the default 200-cell square fits
-# in one block (200^3 = 8 M), so training's pool builder keeps its one-shot program; a 600-cell ROS map runs
+# The most elements (f32: 64 MB) a pass of the distance transform holds at once: a grid whose one-shot
+# pass would hold more runs it in blocks of rows that fit. A level of the default 200-cell square fits in
+# one block (200^3 = 8 M), so training's pool builder keeps its one-shot program; a 600-cell ROS map runs
 # in blocks of 46 rows instead of holding 0.9 GB per pass. Blocking cannot change a value (a min is exact).
 DISTANCE_BLOCK_ELEMENTS = 2**24
 
@@ -182,7 +182,10 @@ def _min_over_rows(row_fn, xs, row_elements: int, block_elements: int) -> jax.Ar
     block = _rows_per_block(rows, row_elements, block_elements)
     if block >= rows:
         return row_fn(xs)
-    one_row = lambda x: row_fn(jax.tree_util.tree_map(lambda leaf: leaf[None], x))[0]  # noqa: E731
+
+    def one_row(x):  # lax.map vmaps this over each block
+        return row_fn(jax.tree_util.tree_map(lambda leaf: leaf[None], x))[0]
+
     return jax.lax.map(one_row, xs, batch_size=block)
 
 

@@ -1,0 +1,12 @@
+planners: /work/main/runs/a3_s1_v19,/work/main/runs/a4_s1_v19
+scenarios: map:maps/office.yaml
+map_dynamic: 5
+map_goal_distance_min: 8.0
+map_goal_distance_max: 20.0
+episodes: 150
+max_steps: 600
+max_collisions: 0
+clearance_reach: 5.0
+out: eval_office_agents3_4_seed1
+progress: auto
+straight_turn_rad: 0.001

@@ -1,0 +1,12 @@
+planners: runs/a5_s2_v19,runs/a6_s2_v19
+scenarios: all
+map_dynamic: 5
+map_goal_distance_min: 3.0
+map_goal_distance_max: 10.0
+episodes: 150
+max_steps: 600
+max_collisions: 0
+clearance_reach: 5.0
+out: docs/eval_8M_after_fix_agents5_6_seed2
+progress: auto
+straight_turn_rad: 0.001

@@ -45,6 +45,13 @@ class Store:
         step = self.latest_step()
         if step is None:
             raise CheckpointError(f"no checkpoint in {self.directory}")
+        return self.restore(step, abstract_state, shardings)
+
+    def restore(self, step: int, abstract_state: Any, shardings: Any) -> Any:
+        """Checkpoint `step` restored into the structure, dtypes and shardings of `abstract_state`."""
+        if not self.directory.is_dir() or step not in self.manager.all_steps():
+            kept = sorted(self.manager.all_steps()) if self.directory.is_dir() else []
+            raise CheckpointError(f"no checkpoint {step} in {self.directory} (kept: {kept or 'none'})")
         target = jax.tree_util.tree_map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s),
                                         abstract_state, shardings)
         try:

@@ -10,8 +10,12 @@ updates per call; this host loop around it writes the run folder:
     runs/<name>/checkpoints/<update> orbax checkpoints (every `checkpoint_every` chunks, on Ctrl-C, at the end)
 
 `resume=runs/<name>` continues from the latest checkpoint (only `total_steps` and `progress` may be
-given with it; a new `total_steps` is written to the run's config.yaml). `--help` lists every key with its
-default. Bad input exits with status 2 and names the key.
+given with it; a new `total_steps` is written to the run's config.yaml). `init_from=runs/<name>` (or
+`runs/<name>/checkpoints/<update>`) starts a new run, `name=` required, from that run's latest (or that)
+checkpoint with the source's config and the numbers given here: e.g. the same policy trained on from
+update 248 with another stage table. The new folder begins with the source's metrics and stage history
+up to the checkpoint. `--help` lists every key with its default. Bad input exits with status 2 and names
+the key.
 
 Multi-host: with `JAX_COORDINATOR_ADDRESS` set, `jax.distributed.initialize` runs first (the process
 count and index from `JAX_NUM_PROCESSES` / `JAX_PROCESS_ID`, or from a cluster JAX detects, e.g.
@@ -26,6 +30,7 @@ import csv
 import dataclasses
 import math
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -39,6 +44,11 @@ from holonav_jax.rewards import TERMS
 from holonav_jax.train_config import PRESETS, TrainConfig, validate
 
 RESUME_KEYS = ("total_steps", "progress", "resume")
+# What a run started from another's checkpoint cannot set: they decide the state it takes over.
+INIT_FROM_FIXED_KEYS = ("agent", "seed", "num_seeds", "preset", "resume")
+# Settings that are not part of what a run computes: left out of the "changed settings" a start reports.
+NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "progress", "total_steps", "checkpoint_every",
+                     "keep_checkpoints")
 CONFIG_FILE, METRICS_FILE, STAGES_FILE = "config.yaml", "metrics.csv", "stage_history.csv"
 CHECKPOINT_DIR = "checkpoints"
 
@@ -65,7 +75,9 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
     for arg, value in pairs.items():
         if value is None:
             raise UsageError(f"argument {arg!r} is not key=value (see --help)")
-    if pairs.get("resume"):
+    if pairs.get("init_from"):
+        cfg, run_dir = _resolve_init_from(pairs)
+    elif pairs.get("resume"):
         run_dir = Path(pairs["resume"])
         if not (run_dir / CONFIG_FILE).is_file():
             raise UsageError(f"resume: {run_dir} is not a run folder (no {CONFIG_FILE})")
@@ -101,6 +113,47 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
     except ValueError as err:
         raise UsageError(str(err)) from None
     return cfg, run_dir, bool(pairs.get("resume"))
+
+
+def checkpoint_source(value: str) -> tuple[Path, int | None]:
+    """`init_from`'s (run folder, checkpoint update or None for its latest); UsageError if it is neither a
+    run folder nor one of its checkpoints."""
+    path = Path(value)
+    if (path / CONFIG_FILE).is_file():
+        return path, None
+    if path.name.isdigit() and path.parent.name == CHECKPOINT_DIR and (path.parent.parent / CONFIG_FILE).is_file():
+        return path.parent.parent, int(path.name)
+    raise UsageError(f"init_from: {path} is neither a run folder (with {CONFIG_FILE}) nor one of its checkpoints "
+                     f"(runs/<name>/{CHECKPOINT_DIR}/<update>)")
+
+
+def _resolve_init_from(pairs: dict[str, str]) -> tuple[TrainConfig, Path]:
+    source, _ = checkpoint_source(pairs["init_from"])
+    for key in INIT_FROM_FIXED_KEYS:
+        if key in pairs:
+            raise UsageError(f"{key}: cannot be given with init_from (the new run takes over the checkpoint's "
+                             f"{'run' if key == 'resume' else 'state'}; {key} stays the source run's)")
+    if "name" not in pairs:
+        raise UsageError("name: init_from starts a new run folder: give it a name=")
+    try:
+        saved = cli.from_yaml(TrainConfig, (source / CONFIG_FILE).read_text())
+    except Exception as err:  # noqa: BLE001 - any parse failure means the same thing here
+        raise UsageError(f"init_from: cannot read {source / CONFIG_FILE}: {err}") from None
+    for key in ("env.agent", "env.stage"):
+        if key in pairs:
+            raise UsageError(f"{key}: cannot be given with init_from (set by the source run)")
+    base = _flatten(dataclasses.replace(saved, resume=""))
+    cfg = cli.parse(TrainConfig, [f"{k}={v}" for k, v in pairs.items()], defaults=base).with_env_resolved()
+    run_dir = Path(cfg.runs_dir) / cfg.run_name
+    if run_dir.exists():
+        raise UsageError(f"name: run folder {run_dir} exists; pick another name=")
+    return cfg, run_dir
+
+
+def changed_settings(before: TrainConfig, after: TrainConfig) -> list[str]:
+    """The dotted keys whose values differ between two configs, leaving out `NOT_COMPUTED_KEYS`."""
+    a, b = _flatten(before), _flatten(after)
+    return sorted(k for k in a if a[k] != b[k] and k not in NOT_COMPUTED_KEYS)
 
 
 def _flatten(cfg: Any, prefix: str = "") -> dict[str, Any]:
@@ -278,7 +331,7 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
             return _run(cfg, run_dir, resuming, stop)
         except KeyboardInterrupt as why:  # a second signal before the loop: nothing to save yet
             print(f"\n[train] interrupted ({why or 'Ctrl-C'}) before the training state existed", file=sys.stderr)
-            if not resuming:
+            if not resuming and run_dir.exists():
                 print(f"[train] {run_dir} holds no checkpoint: remove it to start again", file=sys.stderr)
             return 130
 
@@ -309,6 +362,13 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
         if primary:
             _record_total_steps(run_dir, cfg.total_steps)
         print(f"[train] resumed {run_dir} at update {done_updates}", flush=True)
+    elif cfg.init_from:
+        started = _start_from_checkpoint(cfg, prog, abstract, run_dir, primary)
+        if started is None:
+            return 2
+        state, cfg = started
+        done_updates, resuming = int(np.asarray(state.update).max()), True
+        store.save(done_updates, state)  # the new folder is resumable from its first moment
     else:
         if primary:
             run_dir.mkdir(parents=True)
@@ -381,6 +441,42 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
         print(f"[train] done: {done_updates} updates, {done_updates * cfg.steps_per_update:,} steps per seed "
               f"-> {run_dir}")
     return status
+
+
+def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, primary: bool):
+    """(state, config as recorded) of a run started from `cfg.init_from`, its folder created with the
+    source's metrics and stage history up to the checkpoint; None after printing why it cannot start
+    (nothing is created then)."""
+    from holonav_jax import checkpoint, trainer
+
+    source, step = checkpoint_source(cfg.init_from)
+    source_store = checkpoint.Store(source / CHECKPOINT_DIR, cfg.keep_checkpoints)
+    source_cfg = cli.from_yaml(TrainConfig, (source / CONFIG_FILE).read_text())
+    changed = changed_settings(source_cfg, cfg)
+    try:
+        step = source_store.latest_step() if step is None else step
+        if step is None:
+            raise checkpoint.CheckpointError(f"no checkpoint in {source / CHECKPOINT_DIR}")
+        restored = source_store.restore(step, abstract, trainer.state_shardings(prog, abstract))
+    except checkpoint.CheckpointError as err:
+        hint = (f" (settings changed from {source}: {', '.join(changed)}; one that changes a shape cannot)"
+                if changed else "")
+        print(f"error: init_from: {err}{hint}", file=sys.stderr)
+        return None
+    finally:
+        source_store.close()
+    state = trainer.adopt_numbers(prog, restored)
+    cfg = dataclasses.replace(cfg, init_from=str(source / CHECKPOINT_DIR / str(step)))
+    if primary:
+        run_dir.mkdir(parents=True)
+        (run_dir / CONFIG_FILE).write_text(cli.to_yaml(cfg))
+        for name in (METRICS_FILE, STAGES_FILE):  # `CsvLog` then drops the rows past the checkpoint
+            if (source / name).is_file():
+                shutil.copyfile(source / name, run_dir / name)
+    print(f"[train] {run_dir}: started from {cfg.init_from} (update {step}, "
+          f"{step * cfg.steps_per_update:,} steps per seed); settings changed: {', '.join(changed) or 'none'}",
+          flush=True)
+    return state, cfg
 
 
 MAX_CPU_DEVICES = 32  # 512 arenas / 32 devices = 16 per device, one per default minibatch

@@ -122,6 +122,32 @@ def init_seed(prog: Program, key: jax.Array, pool: level_pool.LevelPool, numbers
                       curriculum=curriculum.initial_state(), hyper=numbers.hyper, key=key, update=jnp.int32(0))
 
 
+def adopt_numbers(prog: Program, state: TrainState) -> TrainState:
+    """`state` (stacked over seeds, e.g. restored from another run's checkpoint) with `prog`'s config
+    numbers in place of its own: the environment's numbers (stage table, rewards, robot limits, episode
+    length, plan settings, pool reserve), the PPO and curriculum numbers and the optimizer's learning
+    rate and gradient clip. Everything learnt or drawn stays: parameters, Adam moments and count,
+    environments, LSTM carries, the stage, the level pool (its levels are replaced by the new table only
+    as `curriculum.refresh_levels` renews them, and all at the next stage switch), the curriculum's
+    sample, the random key and the update count. With the config that wrote `state`, returns it
+    unchanged."""
+    numbers = init_numbers(prog)
+    seeds = state.update.shape[0]
+
+    def stacked(tree):
+        return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (seeds, *jnp.shape(x))), tree)
+
+    env_params = stacked(numbers.env_params._replace(pool=None, stage=None))._replace(
+        stage=state.env_params.stage, pool=state.env_params.pool)
+    opt_state = state.opt_state._replace(hyperparams=stacked(numbers.optimizer))
+    adopted = state._replace(env_params=env_params, opt_state=opt_state, hyper=stacked(numbers.hyper))
+    want = jax.tree_util.tree_map(lambda x: (x.shape, x.dtype), state)
+    got = jax.tree_util.tree_map(lambda x: (x.shape, x.dtype), adopted)
+    if got != want:  # a config number of another dtype would change the compiled chunk's signature
+        raise ValueError("the config's numbers do not have the training state's shapes and dtypes")
+    return jax.device_put(adopted, state_shardings(prog, adopted))
+
+
 def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
 

@@ -143,6 +143,29 @@ def test_a_changed_number_reuses_the_compiled_chunk(tiny_program):
     assert other == chunk.lower(state).as_text()
 
 
+def test_adopting_a_configs_numbers_keeps_everything_learnt_or_drawn(tiny_program):
+    """`trainer.adopt_numbers` (what `init_from` does to the restored state): a trained state takes every
+    number of a config that differs from TINY in numbers of every kind, and keeps its parameters, Adam
+    moments, environments, stage, level pool, curriculum sample, key and update count bit for bit; with
+    TINY's own config it returns the state unchanged."""
+    prog, _, _, (trained, _) = tiny_program
+    assert tree_equal(trainer.adopt_numbers(prog, trained), trained)
+    cfg = validate(cli.parse(TrainConfig, [*TINY, *OTHER_NUMBERS]).with_env_resolved(), jax.device_count())
+    other_prog = trainer.make_program(cfg)
+    adopted = trainer.adopt_numbers(other_prog, trained)
+    numbers = trainer.init_numbers(other_prog)
+    for seed in range(SEEDS):
+        got = _seed(adopted, seed)
+        assert _changed_numbers(got.env_params._replace(pool=None, stage=None),
+                                numbers.env_params._replace(pool=None, stage=None)) == set()
+        assert _changed_numbers(got.hyper, numbers.hyper) == set()
+        assert _changed_numbers(got.opt_state.hyperparams, numbers.optimizer) == set()
+    kept = lambda ts: (ts.params, ts.opt_state._replace(hyperparams=None), ts.rollout, ts.env_params.pool,  # noqa: E731
+                       ts.env_params.stage, ts.curriculum, ts.key, ts.update)
+    assert tree_equal(kept(adopted), kept(trained))
+    assert not tree_equal(adopted.env_params.reward, trained.env_params.reward)
+
+
 def test_a_complete_sample_without_success_keeps_the_stage(tiny_program):
     """Episodes cut to 4 steps, which time out before any goal, and a sample of one episode per
     environment (both numbers of the state, so the same program): every update completes a sample
@@ -501,6 +524,86 @@ def test_resuming_a_finished_run_trains_and_compiles_nothing(cli_runs, tmp_path,
     assert f"resumed {run} at update {UPDATES}" in out and f"done: {UPDATES} updates" in out
     assert "compiled the training chunk" not in out
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+
+
+def test_init_from_a_checkpoint_with_the_same_numbers_trains_on_as_the_source_did(cli_runs, reference, tmp_path,
+                                                                                 capsys):
+    """`init_from=runs/x/checkpoints/<update>` with nothing changed is a resume into a new folder: it begins
+    with the source's rows up to the checkpoint and a copy of the checkpoint, its config records the
+    checkpoint, and (here started with nothing to train, then resumed as any run) it trains to the metrics
+    of the uninterrupted run bit for bit. The source folder is left as it was."""
+    root, steps = cli_runs
+    assert steps["end"]["status"] == 0, steps["end"]["err"][-3000:]
+    source = root / "straight"
+    start = _saved(source)[-2]  # a checkpoint before the run's end
+    before = {p: p.read_bytes() for p in source.rglob("*") if p.is_file()}
+    assert train.main([f"init_from={source / 'checkpoints' / str(start)}", f"runs_dir={tmp_path}", "name=branch",
+                       f"total_steps={start * 256}"]) == 0
+    out = capsys.readouterr().out
+    assert f"started from {source / 'checkpoints' / str(start)} (update {start}," in out
+    assert "settings changed: none" in out
+    run = tmp_path / "branch"
+    assert _without_timing(read_metrics(run)) == [r for r in reference if int(r["update"]) <= start]
+    assert _saved(run) == [start]
+    assert train.main([f"resume={run}", f"total_steps={UPDATES * 256}"]) == 0
+    assert _without_timing(read_metrics(run)) == reference
+    assert cli.from_yaml(TrainConfig, (run / "config.yaml").read_text()).init_from == str(
+        source / "checkpoints" / str(start))
+    assert _saved(run)[-1] == UPDATES
+    assert {p: p.read_bytes() for p in source.rglob("*") if p.is_file()} == before
+
+
+def test_init_from_trains_with_the_new_numbers(cli_runs, tmp_path, capsys):
+    """A changed number is the one the new run trains with: with `ppo.learning_rate=1e-30` the parameters
+    move by less than 1e-20 in two more updates (Adam's steps are about the learning rate), where the
+    source's moved by more than 1e-5."""
+    from holonav_jax import checkpoint
+    root, _ = cli_runs
+    source = root / "straight"
+    start = _saved(source)[-2]
+    assert train.main([f"init_from={source / 'checkpoints' / str(start)}", f"runs_dir={tmp_path}", "name=frozen",
+                       "ppo.learning_rate=1e-30", f"total_steps={(start + 2) * 256}"]) == 0
+    assert "settings changed: ppo.learning_rate" in capsys.readouterr().out
+    cfg = cli.from_yaml(TrainConfig, (source / "config.yaml").read_text())
+    prog = trainer.make_program(validate(cfg, jax.device_count()))
+    abstract = jax.eval_shape(trainer.make_init(prog), jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS)))
+    shardings = trainer.state_shardings(prog, abstract)
+    stores = [checkpoint.Store(folder / "checkpoints", 3) for folder in (source, tmp_path / "frozen")]
+    at_start, frozen, trained_on = (stores[0].restore(start, abstract, shardings),
+                                    stores[1].restore(start + 2, abstract, shardings),
+                                    stores[0].restore(start + 2, abstract, shardings))
+    for store in stores:
+        store.close()
+    def moved(params):
+        return max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+                   for a, b in zip(jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(at_start.params)))
+
+    assert moved(frozen.params) < 1e-20 and moved(trained_on.params) > 1e-5
+    assert int(np.asarray(frozen.update).max()) == start + 2
+
+
+@pytest.mark.parametrize("args, key", [
+    (["name=wider", "num_envs=32"], "num_envs"),  # a shape: the checkpoint does not fit
+    (["name=seeded", "seed=3"], "seed"),
+    (["name=agent", "agent=2"], "agent"),
+    (["total_steps=4096"], "name"),
+    (["name=both", "resume=x"], "resume"),
+])
+def test_init_from_bad_input_exits_2_naming_the_key_and_creates_nothing(cli_runs, tmp_path, capsys, args, key):
+    root, _ = cli_runs
+    assert train.main([f"init_from={root / 'straight'}", f"runs_dir={tmp_path}", *args]) == 2
+    err = capsys.readouterr().err
+    assert key in err and err.startswith("error: ")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_init_from_something_that_is_not_a_checkpoint(cli_runs, tmp_path, capsys):
+    root, _ = cli_runs
+    assert train.main([f"init_from={tmp_path / 'nothing'}", f"runs_dir={tmp_path}", "name=x"]) == 2
+    assert "neither a run folder" in capsys.readouterr().err
+    assert train.main([f"init_from={root / 'straight' / 'checkpoints' / '99'}", f"runs_dir={tmp_path}", "name=x"]) == 2
+    assert "no checkpoint 99" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.xdist_group("trainer")  # after the chunk's first compile (the XLA cache), which it reuses

@@ -10,7 +10,13 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
+
+MISMATCHES_SHOWN = 3  # leaves named in the error when a checkpoint's arrays do not fit the configuration
+
+
+ITEM = "default"  # the folder orbax writes a single-item checkpoint's arrays to, inside the step's folder
 
 
 class CheckpointError(RuntimeError):
@@ -54,6 +60,12 @@ class Store:
             raise CheckpointError(f"no checkpoint {step} in {self.directory} (kept: {kept or 'none'})")
         target = jax.tree_util.tree_map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s),
                                         abstract_state, shardings)
+        misfits = self.misfitting_leaves(step, abstract_state)
+        if misfits:
+            shown = "; ".join(misfits[:MISMATCHES_SHOWN]) + (f"; and {len(misfits) - MISMATCHES_SHOWN} more"
+                                                              if len(misfits) > MISMATCHES_SHOWN else "")
+            raise CheckpointError(f"checkpoint {self.directory / str(step)} does not fit this configuration: "
+                                  f"{len(misfits)} arrays differ in shape or dtype ({shown})")
         try:
             return self.manager.restore(step, args=ocp.args.StandardRestore(target))
         except Exception as err:  # noqa: BLE001 - orbax raises many kinds; all mean "unusable"
@@ -64,6 +76,29 @@ class Store:
                         "configuration. Its policy can still be evaluated")
             raise CheckpointError(f"checkpoint {self.directory / str(step)} cannot be restored "
                                   f"({type(err).__name__}: {str(err).splitlines()[0][:300]}){hint}") from None
+
+    def misfitting_leaves(self, step: int, abstract_state: Any) -> list[str]:
+        """'name: shape dtype in the checkpoint, shape dtype wanted' for each array of checkpoint `step`
+        whose shape or dtype differs from the same-named leaf of `abstract_state`; empty when all fit.
+
+        Read from the checkpoint's metadata before restoring, because orbax fails such a restore deep in
+        its asynchronous reads (and leaves un-awaited coroutines behind). Leaves present on one side only,
+        or metadata that cannot be read, are left to the restore, which reports a structure mismatch.
+        """
+        try:
+            stored = ocp.StandardCheckpointHandler().metadata(self.directory / str(step) / ITEM)
+        except Exception:  # noqa: BLE001 - unreadable metadata: the restore itself says why
+            return []
+        have = {leaf.name: (tuple(leaf.shape), np.dtype(leaf.dtype)) for leaf in jax.tree_util.tree_leaves(stored)
+                if hasattr(leaf, "shape") and hasattr(leaf, "name")}
+        misfits = []
+        for path, leaf in jax.tree_util.tree_leaves_with_path(abstract_state):
+            name = _dotted(path)
+            want = (tuple(leaf.shape), np.dtype(leaf.dtype))
+            if name in have and have[name] != want:
+                (shape, dtype), (want_shape, want_dtype) = have[name], want
+                misfits.append(f"{name}: {shape} {dtype} in the checkpoint, {want_shape} {want_dtype} wanted")
+        return misfits
 
     def restore_latest_params(self, abstract_params: Any, sharding: Any) -> Any:
         """Only the `params` entry of the latest checkpoint (what a policy needs), placed with `sharding`.
@@ -77,7 +112,7 @@ class Store:
         target = {"params": jax.tree_util.tree_map(
             lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding), abstract_params)}
         restore_args = jax.tree_util.tree_map(lambda _: ocp.ArrayRestoreArgs(sharding=sharding), target)
-        path = self.directory / str(step) / "default"
+        path = self.directory / str(step) / ITEM
         try:
             restored = ocp.PyTreeCheckpointer().restore(
                 path, args=ocp.args.PyTreeRestore(item=target, restore_args=restore_args, transforms={}))
@@ -94,3 +129,16 @@ class Store:
     def close(self) -> None:
         if self._manager is not None:
             self._manager.close()
+
+
+def _dotted(path) -> str:
+    """A pytree key path as orbax names the leaf in its metadata: the keys joined by dots."""
+    parts = []
+    for key in path:
+        for attr in ("name", "key", "idx"):  # GetAttrKey, DictKey, SequenceKey
+            if hasattr(key, attr):
+                parts.append(str(getattr(key, attr)))
+                break
+        else:
+            parts.append(str(key))
+    return ".".join(parts)

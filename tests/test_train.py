@@ -267,6 +267,37 @@ def test_checkpoints_keep_the_last_few(tmp_path):
     store.close()
 
 
+def test_a_checkpoint_that_does_not_fit_names_its_arrays_before_restoring(tmp_path):
+    """A checkpoint whose arrays differ in shape or dtype from the wanted state is refused from its
+    metadata, naming each differing leaf by its path (attribute, dict key, list index), and nothing else."""
+    from typing import NamedTuple
+
+    from holonav_jax import checkpoint
+
+    class Inner(NamedTuple):
+        pose: jax.Array
+        count: jax.Array
+
+    saved = {"env": Inner(jnp.zeros((4, 3)), jnp.zeros(4, jnp.int32)), "layers": [jnp.ones(2), jnp.ones(5)]}
+    store = checkpoint.Store(tmp_path / "checkpoints", keep=2)
+    store.save(7, saved)
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), saved)
+    shardings = jax.tree_util.tree_map(lambda _: device, saved)
+    assert store.misfitting_leaves(7, abstract) == []
+    assert tree_equal(store.restore(7, abstract, shardings), saved)
+
+    wanted = {"env": Inner(jax.ShapeDtypeStruct((8, 3), jnp.float32), jax.ShapeDtypeStruct((4,), jnp.float32)),
+              "layers": [jax.ShapeDtypeStruct((2,), jnp.float32), jax.ShapeDtypeStruct((6,), jnp.float32)]}
+    assert store.misfitting_leaves(7, wanted) == [
+        "env.pose: (4, 3) float32 in the checkpoint, (8, 3) float32 wanted",
+        "env.count: (4,) int32 in the checkpoint, (4,) float32 wanted",
+        "layers.1: (5,) float32 in the checkpoint, (6,) float32 wanted"]
+    with pytest.raises(checkpoint.CheckpointError, match=r"3 arrays differ in shape or dtype \(env\.pose: "):
+        store.restore(7, wanted, shardings)
+    store.close()
+
+
 def test_pool_reserve_must_fit_the_pool():
     with pytest.raises(ValueError, match="curriculum.refresh_levels"):
         validate(cli.parse(TrainConfig, ["curriculum.refresh_levels=4", "env.pool_size=16"]).with_env_resolved())

@@ -67,7 +67,7 @@ def read_episodes(paths: list[Path]) -> dict[tuple[str, str], dict[int, dict[str
                     raise InputError(f"planner {key[0]!r} on {key[1]} is in both {origin[key]} and {path}: "
                                      "pass evaluations of one seed set, or rename the runs")
                 origin[key] = path
-                values = {k: float(v) for k, v in row.items() if k not in ("planner", "scenario", "episode")}
+                values = {k: float(v) for k, v in row.items() if k not in ("planner", "scenario", "episode", "map")}
                 table.setdefault(key, {})[int(row["episode"])] = values
     return table
 

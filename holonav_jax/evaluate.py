@@ -394,8 +394,10 @@ def read_settings(folder: Path) -> dict | None:
 
 
 def write_episodes(out: Path, rows: list[dict]) -> None:
-    """`episodes.csv`: every metric of every episode (NaN where undefined), for statistics of your own."""
-    _write_csv(out / "episodes.csv", ["planner", "scenario", "episode", *METRICS], rows)
+    """`episodes.csv`: every metric of every episode (NaN where undefined), for statistics of your own;
+    `map` is the scenario's fixed map (start, goal, obstacles) the episode ran on (empty in rows merged
+    from evaluations written before 2026-12-18, which did not record it)."""
+    _write_csv(out / "episodes.csv", ["planner", "scenario", "episode", "map", *METRICS], rows)
 
 
 def markdown(rows: list[dict], planners: list[str], scenario_names: list[str],
@@ -549,8 +551,10 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
                 s = metrics_lib.summarize(table[m], rate=m in RATES, bounds=RANGES[m])
                 rows.append({"planner": policy.name, "scenario": scenario.name, "metric": m, "mean": s.mean,
                              "ci_low": s.low, "ci_high": s.high, "episodes": s.count})
+            episode_map = np.asarray(scenarios_lib.episode_levels(scenario, cfg.episodes))
             episode_rows += [{"planner": policy.name, "scenario": scenario.name, "episode": e,
-                              **{m: float(table[m][e]) for m in METRICS}} for e in range(cfg.episodes)]
+                              "map": int(episode_map[e]), **{m: float(table[m][e]) for m in METRICS}}
+                             for e in range(cfg.episodes)]
             runs.append((policy.name, start, rec))
             bar(f"{policy.name} / {scenario.name}: success {np.mean(table['success']):.2f}")
         occupied = np.asarray(params.pool.levels.occupied[0])

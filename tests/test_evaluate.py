@@ -244,6 +244,10 @@ def test_a_ros_map_scenario_runs_its_levels_on_that_map(tmp_path):
                           f"out={out}", "progress=log"]) == 0
     rows = [r for r in _rows(out / "results.csv") if r["scenario"] == "map_room"]
     assert {r["metric"] for r in rows} == set(evaluate.METRICS) and all(int(r["episodes"]) >= 0 for r in rows)
+    episodes = _rows(out / "episodes.csv")  # each episode's map: the scenario's rule, episodes cycle through them
+    assert [int(r["map"]) for r in episodes if r["scenario"] == "map_room"] == [
+        e % scenario.num_maps for e in range(EPISODES)] and scenario.num_maps == scenarios.MAX_MAPS
+    assert {r["map"] for r in episodes if r["scenario"] == "obs5"} == {"0"}
     assert f"### map_room: ROS map {path}, 3 moving obstacles" in (out / "results.md").read_text()
     assert (out / "trajectories_map_room.png").read_bytes()[:4] == b"\x89PNG"
 

@@ -1,0 +1,59 @@
+"""experiments/per_map.py: per-map tallies against hand-counted episodes, and its input errors."""
+
+import csv
+
+import pytest
+
+from experiments import per_map
+from holonav_jax.metrics import wilson_interval
+
+COLUMNS = ["planner", "scenario", "episode", "map", "success", "collisions", "timeout", "path_length"]
+# planner A on 2 maps, 6 episodes: map 0 (episodes 0, 2, 4) succeeds twice and times out once;
+# map 1 (episodes 1, 3, 5) collides twice (one of them still arriving) and times out once
+EPISODES = [("A", "office", 0, 0, 1, 0, 0, 20.0), ("A", "office", 1, 1, 0, 2, 0, 5.0),
+            ("A", "office", 2, 0, 1, 0, 0, 22.0), ("A", "office", 3, 1, 1, 1, 0, 9.0),
+            ("A", "office", 4, 0, 0, 0, 1, 50.0), ("A", "office", 5, 1, 0, 0, 1, 60.0),
+            ("B", "obs5", 0, 0, 1, 0, 0, 16.0)]
+
+
+def _write(path, rows, columns=COLUMNS):
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, columns, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(dict(zip(COLUMNS, r)) for r in rows)
+    return path
+
+
+def test_each_map_is_tallied_on_its_own_episodes(tmp_path):
+    rows = per_map.per_map(per_map.read_rows([_write(tmp_path / "episodes.csv", EPISODES)], None))
+    got = {(r.planner, r.scenario, r.map): r for r in rows}
+    assert [k for k in got] == [("A", "office", "0"), ("A", "office", "1"), ("A", "office", "all"),
+                                ("B", "obs5", "0"), ("B", "obs5", "all")]
+    m0, m1, both = got["A", "office", "0"], got["A", "office", "1"], got["A", "office", "all"]
+    assert (m0.episodes, m0.success, m0.timeouts, m0.collided, m0.mean_path_m) == (3, 2 / 3, 1, 0, 92.0 / 3)
+    assert (m1.episodes, m1.success, m1.timeouts, m1.collided, m1.mean_path_m) == (3, 1 / 3, 1, 2, 74.0 / 3)
+    assert (both.episodes, both.success, both.timeouts, both.collided) == (6, 0.5, 2, 2)
+    assert (m0.low, m0.high) == wilson_interval(2, 3) and (both.low, both.high) == wilson_interval(3, 6)
+    table = per_map.markdown(rows)
+    assert "### office" in table and "| A | 1 | 3 | 0.33 [" in table and "| B | all | 1 | 1.00 [" in table
+
+
+def test_files_without_a_map_column_need_the_map_count(tmp_path, capsys):
+    old = _write(tmp_path / "old.csv", EPISODES[:6], [c for c in COLUMNS if c != "map"])
+    with pytest.raises(per_map.InputError, match="--maps"):
+        per_map.read_rows([old], None)
+    # episode % 2 is the map of every episode above: the same tallies as from the column
+    assert per_map.per_map(per_map.read_rows([old], 2)) == per_map.per_map(
+        per_map.read_rows([_write(tmp_path / "new.csv", EPISODES[:6])], None))
+    assert per_map.main([str(old)]) == 2 and "--maps" in capsys.readouterr().err
+    assert per_map.main([str(old), "--maps", "0"]) == 2 and "--maps must be at least 1" in capsys.readouterr().err
+
+
+def test_an_unknown_scenario_or_file_is_named(tmp_path, capsys):
+    path = _write(tmp_path / "episodes.csv", EPISODES)
+    assert per_map.main([str(tmp_path), "--scenario", "running"]) == 2
+    assert "--scenario running: not in the episodes (they hold obs5, office)" in capsys.readouterr().err
+    assert per_map.main([str(tmp_path / "nothing")]) == 2 and "no such file" in capsys.readouterr().err
+    assert per_map.main([str(path), "--scenario", "obs5"]) == 0
+    out = capsys.readouterr().out
+    assert "### obs5" in out and "office" not in out

@@ -183,7 +183,7 @@ def fit(m: RosMap, size: int, resolution: float, unknown_is_occupied: bool = Tru
 def save(yaml_path: str | Path, occupied: np.ndarray, resolution: float, unknown: np.ndarray | None = None,
          origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
     """Write `occupied` (bool[H, W], row 0 at the origin's y) as map_saver would: `<name>.pgm` beside
-    `<name>.yaml`. Refuses to overwrite either file."""
+    `<name>.yaml`, creating the folder if needed. Refuses to overwrite either file."""
     yaml_path = Path(yaml_path)
     image = yaml_path.with_suffix(".pgm")
     for path in (yaml_path, image):
@@ -199,6 +199,7 @@ def save(yaml_path: str | Path, occupied: np.ndarray, resolution: float, unknown
         pixels[np.asarray(unknown, bool)] = SAVED_UNKNOWN
     pixels[occupied] = SAVED_OCCUPIED
     height, width = pixels.shape
+    yaml_path.parent.mkdir(parents=True, exist_ok=True)
     image.write_bytes(b"P5\n# holonav_jax\n%d %d\n255\n" % (width, height) + np.flipud(pixels).tobytes())
     yaml_path.write_text(yaml.safe_dump({
         "image": image.name, "resolution": float(resolution), "origin": [float(v) for v in origin],

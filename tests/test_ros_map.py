@@ -51,17 +51,18 @@ def test_save_then_load_round_trips_and_never_overwrites(tmp_path):
     rng = np.random.default_rng(3)
     occupied = rng.random((37, 52)) < 0.3
     unknown = ~occupied & (rng.random((37, 52)) < 0.2)
-    ros_map.save(tmp_path / "level.yaml", occupied, 0.1, unknown, origin=(1.0, -2.0, 0.0))
-    m = ros_map.load(tmp_path / "level.yaml")
+    folder = tmp_path / "maps"  # not there yet: save creates it
+    ros_map.save(folder / "level.yaml", occupied, 0.1, unknown, origin=(1.0, -2.0, 0.0))
+    m = ros_map.load(folder / "level.yaml")
     np.testing.assert_array_equal(m.occupied, occupied)
     np.testing.assert_array_equal(m.unknown, unknown)
     assert m.resolution == 0.1 and m.origin == (1.0, -2.0, 0.0)
     # map_saver's convention: the image's first row is the grid's last.
-    assert ros_map.read_pgm(tmp_path / "level.pgm")[0, 0] == (0 if occupied[-1, 0] else 205 if unknown[-1, 0] else 254)
-    before = (tmp_path / "level.pgm").read_bytes()
+    assert ros_map.read_pgm(folder / "level.pgm")[0, 0] == (0 if occupied[-1, 0] else 205 if unknown[-1, 0] else 254)
+    before = (folder / "level.pgm").read_bytes()
     with pytest.raises(FileExistsError, match="level"):
-        ros_map.save(tmp_path / "level.yaml", ~occupied, 0.1)
-    assert (tmp_path / "level.pgm").read_bytes() == before
+        ros_map.save(folder / "level.yaml", ~occupied, 0.1)
+    assert (folder / "level.pgm").read_bytes() == before
 
 
 @pytest.mark.parametrize("body, yaml_text, message", [

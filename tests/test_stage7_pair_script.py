@@ -1,0 +1,43 @@
+"""experiments/stage7_map_kind_pair.sh refuses, before it trains or writes anything, a folder that is
+not a trained run and outputs that exist."""
+
+import subprocess
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "stage7_map_kind_pair.sh"
+
+
+def _run(*args, cwd, env_extra=None):
+    return subprocess.run(["bash", str(SCRIPT), *args], cwd=cwd, capture_output=True, text=True,
+                          env={"PATH": "/usr/bin:/bin", **(env_extra or {})}, timeout=60)
+
+
+def _listing(root):
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+def test_a_folder_without_a_config_is_refused(tmp_path):
+    (tmp_path / "runs" / "a1").mkdir(parents=True)
+    got = _run("runs/a1", cwd=tmp_path)
+    assert got.returncode == 2
+    assert "runs/a1/config.yaml not found" in got.stderr
+    assert _listing(tmp_path) == ["runs", "runs/a1"]
+
+
+def test_an_existing_output_is_refused_and_nothing_is_written(tmp_path):
+    run = tmp_path / "runs" / "a6_s2"
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text("agent: 6\nseed: 2\ntotal_steps: 8000000\n")
+    (tmp_path / "runs" / "a6_s2_s7mixed").mkdir()
+    before = _listing(tmp_path)
+    got = _run("runs/a6_s2/", cwd=tmp_path)
+    assert got.returncode == 2
+    assert "runs/a6_s2_s7mixed exists; nothing was started" in got.stderr
+    assert _listing(tmp_path) == before
+    # the evaluation folders are named from the run's agent, seed and TOTAL_STEPS
+    (tmp_path / "runs" / "a6_s2_s7mixed").rmdir()
+    (tmp_path / "out" / "eval_office_40m_agent6_12M_stage7_map_kind_seed2").mkdir(parents=True)
+    got = _run("runs/a6_s2", cwd=tmp_path, env_extra={"TOTAL_STEPS": "12000000", "DOCS": "out"})
+    assert got.returncode == 2
+    assert "out/eval_office_40m_agent6_12M_stage7_map_kind_seed2 exists" in got.stderr
+    assert not (tmp_path / "runs" / "a6_s2_12M").exists()

@@ -1,0 +1,68 @@
+"""The README's links and the repository paths it names point at things that exist: every `(#anchor)` at a
+heading (GitHub's anchor rule), every relative link and image at a file, and every `docs/`, `experiments/`,
+`tests/` or `holonav_jax/` path written out in full (no `{a,b}`, `*` or `<name>` patterns) at a file or
+folder of the checkout."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+# paths the README names as lost on purpose (it says so beside them)
+NAMED_AS_MISSING = {"docs/runs/agent3_30M_seed0"}
+
+
+def _outside_code_blocks(text: str) -> list[str]:
+    lines, in_block = [], False
+    for line in text.split("\n"):
+        if line.startswith("```"):
+            in_block = not in_block
+        elif not in_block:
+            lines.append(line)
+    return lines
+
+
+def github_anchor(title: str) -> str:
+    """GitHub's heading anchor: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", title.lower()).replace(" ", "-")
+
+
+def heading_anchors(text: str) -> set[str]:
+    anchors, seen = set(), {}
+    for line in _outside_code_blocks(text):
+        m = re.match(r"^#{1,6} (.*)", line)
+        if m:
+            slug = github_anchor(m.group(1).strip())
+            n = seen.get(slug, 0)
+            seen[slug] = n + 1
+            anchors.add(f"{slug}-{n}" if n else slug)
+    return anchors
+
+
+def test_the_anchor_rule_on_hand_written_headings():
+    assert github_anchor("Status (what works today)") == "status-what-works-today"
+    assert github_anchor("The last stage's maps (agents 1, 3, 2026-12-17/18)") == \
+        "the-last-stages-maps-agents-1-3-2026-12-1718"
+    assert heading_anchors("# A\n## B c\n```\n## not a heading\n```\n## B c\n") == {"a", "b-c", "b-c-1"}
+
+
+def test_every_internal_link_points_at_a_heading():
+    anchors = heading_anchors(README)
+    links = re.findall(r"\]\(#([^)]+)\)", README)
+    assert links, "the README has a contents list"
+    assert sorted(set(links) - anchors) == []
+
+
+def test_every_relative_link_and_image_exists():
+    targets = [t for t in re.findall(r"\]\(([^)#]+)\)", README) if not t.startswith(("http://", "https://"))]
+    assert targets
+    assert [t for t in targets if not (ROOT / t).exists()] == []
+
+
+def test_every_named_repository_path_exists():
+    paths = {p.rstrip(".,;:") for p in
+             re.findall(r"(?<![\w/.])((?:docs|experiments|tests|holonav_jax)/[\w./{},*<>-]+)", README)}
+    concrete = {p for p in paths if not any(c in p for c in "{}*<>")}
+    assert len(concrete) > 50
+    missing = sorted(p for p in concrete if not (ROOT / p).exists())
+    assert missing == sorted(NAMED_AS_MISSING)

@@ -10,8 +10,9 @@
 #
 # Writes runs/<run>_16M and runs/<run>_s7mixed (the suffix follows TOTAL_STEPS in millions), and
 # $DOCS/eval_<M>M_stage7_map_kind_agent<K>_seed<S> and $DOCS/eval_office_40m_agent<K>_<M>M_stage7_map_kind_seed<S>
-# (DOCS defaults to docs). Refuses to start if any of them exists (nothing is overwritten); a stopped
-# training is continued by hand with resume=runs/<name>. Extra arguments go to both trainings.
+# (DOCS defaults to docs; the two runs' training figures go to the first one's training/). Refuses to
+# start if any of them exists (nothing is overwritten); a stopped training is continued by hand with
+# resume=runs/<name>. Extra arguments go to both trainings.
 set -euo pipefail
 
 source_run=${1:?usage: stage7_map_kind_pair.sh runs/<trained run> [train key=value ...]}
@@ -59,4 +60,5 @@ python experiments/compare_runs.py "$default_run" "$mixed_run" --stage 7
 python experiments/paired_eval.py "$eval_scenarios/episodes.csv" --metric success
 python experiments/paired_eval.py "$eval_office/episodes.csv" --metric success
 python experiments/per_map.py "$eval_office"
-echo "== $eval_scenarios, $eval_office"
+python -m holonav_jax.plots "$default_run" "$mixed_run" --out "$eval_scenarios/training"
+echo "== $eval_scenarios (with training/*.png, the two runs' training figures), $eval_office"

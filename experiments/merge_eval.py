@@ -5,11 +5,12 @@
 Useful when planners were evaluated separately (e.g. the classic planners once, each new agent later):
 the scenarios' episodes are the same in every run as long as `episodes` and the settings that change
 episodes or metrics match (`max_steps`, `clearance_reach`, ...: evaluate.COMPARABLE_SETTINGS, read from
-each folder's eval_config.yaml; a mismatch exits with status 2 and names the setting). Folders written
+each folder's eval_config.yaml; a mismatch exits with status 2 and names the setting), and a map
+scenario they share ran on the same map files (their sha256, recorded since 2026-12-18). Folders written
 before 2026-12-17 have no eval_config.yaml: they are merged with a note, as their settings cannot be
 checked (and their min_clearance was capped at 0.4 m). Writes `results.csv`, `results.md`,
 `bars_<metric>.png` and `eval_config.yaml` (the shared settings, when every folder has them) into
-`--out`, and `episodes.csv` when every folder has one.
+`--out`, and `episodes.csv` when every folder has one; an `--out` that holds earlier results is refused.
 """
 
 from __future__ import annotations
@@ -51,14 +52,17 @@ def main(argv=None) -> int:
                 return 2
             seen[planner] = folder
         rows += folder_rows
+    earlier = evaluate.earlier_results(args.out)
+    if earlier:
+        print(f"error: --out {args.out} holds earlier results ({', '.join(earlier)}): choose another --out or "
+              "remove it", file=sys.stderr)
+        return 2
     settings = {folder: evaluate.read_settings(folder) for folder in args.folders}
     checked = {folder: s for folder, s in settings.items() if s is not None}
-    for key in evaluate.COMPARABLE_SETTINGS:
-        values = {folder: s.get(key) for folder, s in checked.items()}
-        if len(set(values.values())) > 1:
-            print(f"error: {key} differs between the folders ({', '.join(f'{f}: {v}' for f, v in values.items())}): "
-                  "their episodes or metrics are not comparable", file=sys.stderr)
-            return 2
+    conflict = evaluate.settings_conflict(settings)
+    if conflict:
+        print(f"error: {conflict}", file=sys.stderr)
+        return 2
     unchecked = [str(folder) for folder, s in settings.items() if s is None]
     if unchecked:
         print(f"note: {', '.join(unchecked)} have no {evaluate.SETTINGS_FILE} (evaluated before 2026-12-17): their "
@@ -84,8 +88,10 @@ def main(argv=None) -> int:
         print("note: not every folder has episodes.csv (older evaluations wrote none); merged results.csv only")
     if not unchecked:
         first = next(iter(checked.values()))
+        hashes = {name: h for s in checked.values() for name, h in (s.get(evaluate.MAP_HASHES) or {}).items()}
         evaluate.write_settings(args.out, {**{k: first.get(k) for k in evaluate.COMPARABLE_SETTINGS},
                                            "episodes": int(next(iter(counts.values()))),
+                                           **({evaluate.MAP_HASHES: hashes} if hashes else {}),
                                            "merged_from": [str(f) for f in args.folders]})
     (args.out / "results.md").write_text(evaluate.markdown(rows, planners, scenario_names))
     evaluate.bar_charts(args.out, rows, planners, scenario_names)

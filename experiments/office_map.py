@@ -5,7 +5,8 @@ training's 20 m square:
     python -m holonav_jax.evaluate planners=runs/a1_s0_v19,dwa,teb scenarios=map:maps/office.yaml episodes=150
 
 The floor (deterministic, no randomness): outer walls; a 2.4 m corridor along the long side and one
-across it; offices of 5 m on both sides of the long corridor, each with a 1 m door onto it; in every
+across it; offices at least 5 m wide (each stretch of wall split evenly: 6.2 m on the 40 m floor) on
+both sides of the long corridor, each with a 1 m door onto it; in every
 office a desk (1.6 x 0.8 m) against its back wall, a cabinet (0.5 x 1 m) beside its door and a table
 (1.2 m square) at its centre. Walls are
 0.15 m thick. Refuses to overwrite an existing map (`ros_map.save`).
@@ -21,7 +22,7 @@ from holonav_jax import ros_map
 
 WALL = 0.15  # m
 CORRIDOR = 2.4  # m, width of both corridors
-OFFICE_WIDTH = 5.0  # m, along the corridor
+OFFICE_WIDTH = 5.0  # m along the corridor, the least: a stretch of wall is split into equal offices
 DOOR = 1.0  # m
 DESK = (1.6, 0.8)  # m, along and across the back wall
 CABINET = (0.5, 1.0)  # m, across and along the corridor wall

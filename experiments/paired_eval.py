@@ -4,9 +4,12 @@
         --scenario clusters --metric path_length --reference "agent 2 (agent2_30M)"
 
 `python -m holonav_jax.evaluate` draws a scenario's episodes from the scenario's seed alone, so two
-evaluations with the same `episodes` and `max_steps` run every planner on the same starts, goals and
-obstacles. Comparing planners episode by episode then removes the variation between episodes, which
-the per-planner intervals of `results.md` carry in full.
+evaluations with the same settings run every planner on the same starts, goals and obstacles.
+Comparing planners episode by episode then removes the variation between episodes, which the
+per-planner intervals of `results.md` carry in full. The files' folders' `eval_config.yaml` must agree
+as `experiments/merge_eval.py` requires (`max_steps`, `max_collisions`, the map scenarios' goal
+distances and map files, ...; exit 2 naming the setting); a folder without one (written before
+2026-12-17) is paired with a note.
 
 - `success` (and the other 0/1 rates): the difference of the rates, with the exact two-sided McNemar
   test on the discordant episodes (one planner succeeds, the other does not).
@@ -53,6 +56,18 @@ class InputError(ValueError):
     """Episodes that cannot be paired: raised with a message that names the planner or scenario."""
 
 
+def check_settings(paths: list[Path]) -> list[Path]:
+    """The files whose folder has no eval_config.yaml (not checked); InputError if the others' settings
+    make their episodes or metrics incomparable (evaluate.settings_conflict)."""
+    from holonav_jax import evaluate
+
+    settings = {path: evaluate.read_settings(path.parent) for path in dict.fromkeys(paths)}
+    conflict = evaluate.settings_conflict(settings)
+    if conflict:
+        raise InputError(conflict)
+    return [path for path, s in settings.items() if s is None]
+
+
 def read_episodes(paths: list[Path]) -> dict[tuple[str, str], dict[int, dict[str, float]]]:
     """{(planner, scenario): {episode: {metric: value}}} over every file; a planner may be in one file only."""
     table: dict[tuple[str, str], dict[int, dict[str, float]]] = {}
@@ -69,6 +84,8 @@ def read_episodes(paths: list[Path]) -> dict[tuple[str, str], dict[int, dict[str
                 origin[key] = path
                 values = {k: float(v) for k, v in row.items() if k not in ("planner", "scenario", "episode", "map")}
                 table.setdefault(key, {})[int(row["episode"])] = values
+    if not table:
+        raise InputError(f"no episodes in {', '.join(map(str, paths))}")
     return table
 
 
@@ -165,11 +182,15 @@ def main(argv=None) -> int:
                     help="for metrics other than rates, count episodes that a planner failed as well")
     args = ap.parse_args(argv)
     try:
-        rows = comparisons(read_episodes(args.files), args.metric, args.scenario, args.reference,
-                           both_succeeded=not args.all_episodes)
+        table = read_episodes(args.files)
+        unchecked = check_settings(args.files)
+        rows = comparisons(table, args.metric, args.scenario, args.reference, both_succeeded=not args.all_episodes)
     except InputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if unchecked:
+        print(f"note: {', '.join(map(str, unchecked))}: no eval_config.yaml beside it (evaluated before "
+              "2026-12-17), its settings are not checked", file=sys.stderr)
     print(markdown(rows, args.metric))
     return 0
 

@@ -46,14 +46,21 @@ class InputError(ValueError):
 
 
 def read_rows(paths: list[Path], maps: int | None) -> list[dict]:
-    """Every episode row of the files (or evaluation folders), each with an int `map`."""
+    """Every episode row of the files (or evaluation folders), each with an int `map`; InputError if an
+    episode of a planner and scenario is in two files (it would be counted twice)."""
     rows = []
+    origin: dict[tuple[str, str, str], Path] = {}
     for path in paths:
         path = path / "episodes.csv" if path.is_dir() else path
         if not path.is_file():
             raise InputError(f"{path}: no such file (pass an evaluation folder or its episodes.csv)")
         with path.open() as f:
             for row in csv.DictReader(f):
+                episode = (row["planner"], row["scenario"], row["episode"])
+                if episode in origin:
+                    raise InputError(f"episode {episode[2]} of {episode[0]!r} on {episode[1]} is in {origin[episode]} "
+                                     f"and in {path}: pass each evaluation once")
+                origin[episode] = path
                 if row.get("map", "") != "":
                     row["map"] = int(row["map"])
                 elif maps is not None:

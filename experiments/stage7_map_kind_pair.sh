@@ -8,7 +8,8 @@
 #   bash experiments/stage7_map_kind_pair.sh runs/a1_s1_v19            # 16 M steps, 150 episodes
 #   TOTAL_STEPS=12000000 EPISODES=50 DOCS=out bash experiments/stage7_map_kind_pair.sh runs/a6_s2_v19
 #
-# Writes runs/<run>_16M and runs/<run>_s7mixed (the suffix follows TOTAL_STEPS in millions), and
+# Writes runs/<run>_16M and runs/<run>_s7mixed with their .log files (the suffix follows TOTAL_STEPS, a
+# whole number of millions), and
 # $DOCS/eval_<M>M_stage7_map_kind_agent<K>_seed<S> and $DOCS/eval_office_40m_agent<K>_<M>M_stage7_map_kind_seed<S>
 # (DOCS defaults to docs; the two runs' training figures go to the first one's training/). Refuses to
 # start if any of them exists (nothing is overwritten); a stopped training is continued by hand with
@@ -31,10 +32,13 @@ seed=$(sed -n 's/^seed: //p' "$config")
 millions=$((steps / 1000000))
 default_run="${source_run}_${millions}M"
 mixed_run="${source_run}_s7mixed"
-[[ $millions -ge 1 ]] || { echo "stage7_map_kind_pair.sh: TOTAL_STEPS=$steps is below 1 M" >&2; exit 2; }
+[[ $millions -ge 1 && $((steps % 1000000)) -eq 0 ]] || {
+  echo "stage7_map_kind_pair.sh: TOTAL_STEPS=$steps must be a whole number of millions (it names the outputs)" >&2
+  exit 2
+}
 eval_scenarios="$docs/eval_${millions}M_stage7_map_kind_agent${agent}_seed${seed}"
 eval_office="$docs/eval_office_40m_agent${agent}_${millions}M_stage7_map_kind_seed${seed}"
-for path in "$default_run" "$mixed_run" "$eval_scenarios" "$eval_office"; do
+for path in "$default_run" "$mixed_run" "$default_run.log" "$mixed_run.log" "$eval_scenarios" "$eval_office"; do
   [[ ! -e "$path" ]] || { echo "stage7_map_kind_pair.sh: $path exists; nothing was started" >&2; exit 2; }
 done
 [[ -f "$office" ]] || python experiments/office_map.py "$office"

@@ -12,6 +12,9 @@ scenario, like the paper's), `bars_<metric>.png`, and
 `trajectories_<scenario>.png` (the first episode of every planner on the scenario's first map: robot
 poses with time stamps, obstacle tracks with start and end times).
 
+An `out` that holds an earlier evaluation's results is refused (exit 2, nothing runs) unless
+`overwrite=true`.
+
 Scenarios: the built-in ones (`scenarios.SCENARIOS`, or `all`) and `map:<file.yaml>`, a ROS map_server
 map (resampled to 0.1 m cells, at most 100 m a side; one larger than 20 m runs in a larger square, for
 which every planner compiles once more) with `map_dynamic` pedestrians and start-goal pairs
@@ -63,6 +66,11 @@ CLEARANCE_REACH = 5.0
 SETTINGS_FILE = "eval_config.yaml"
 COMPARABLE_SETTINGS = ("max_steps", "max_collisions", "clearance_reach", "map_dynamic", "map_goal_distance_min",
                        "map_goal_distance_max", "straight_turn_rad")
+# What `eval_config.yaml` records besides: {scenario: sha256 of its map's YAML and image}, for the
+# map:<file> scenarios (since 2026-12-18): two files of the same name are not the same map.
+MAP_HASHES = "map_sha256"
+# The files an evaluation writes whose presence in `out` means earlier results (refused unless overwrite).
+RESULT_FILES = ("results.csv", "episodes.csv", "results.md", SETTINGS_FILE)
 # robot.STRAIGHT_TURN_RAD (rad per step), recorded since 2026-12-17 (experiments/eval_straight_threshold.py
 # changes it); folders written before it was recorded all ran on the step fixed that day, with this value.
 STRAIGHT_TURN_RAD_UNRECORDED = 1e-3
@@ -84,6 +92,7 @@ class EvalConfig:
     # of cells searched at every step: from robot.clearance_range (0.4 m) to 9.8 m (the 20 m map)
     clearance_reach: float = CLEARANCE_REACH
     out: str = "eval_results"
+    overwrite: bool = False  # replace the results of an earlier evaluation in `out` (refused by default)
     progress: str = "auto"  # auto, bar or log
 
 
@@ -393,6 +402,48 @@ def read_settings(folder: Path) -> dict | None:
     return {"straight_turn_rad": STRAIGHT_TURN_RAD_UNRECORDED, **yaml.safe_load(path.read_text())}
 
 
+def settings_conflict(settings: dict) -> str | None:
+    """Why evaluations with these settings ({source: read_settings(...) or None}) may not be merged or
+    paired, or None if they may: a COMPARABLE_SETTINGS value that differs, or a map scenario they share
+    that ran on different map files. Sources without settings (None) are not checked."""
+    checked = {source: s for source, s in settings.items() if s is not None}
+    for key in COMPARABLE_SETTINGS:
+        values = {source: s.get(key) for source, s in checked.items()}
+        if len(set(values.values())) > 1:
+            return (f"{key} differs between the evaluations ({', '.join(f'{f}: {v}' for f, v in values.items())}): "
+                    "their episodes or metrics are not comparable")
+    scenarios = {name for s in checked.values() for name in (s.get(MAP_HASHES) or {})}
+    for name in sorted(scenarios):
+        hashes = {source: (s.get(MAP_HASHES) or {}).get(name) for source, s in checked.items()}
+        known = {source: h for source, h in hashes.items() if h is not None}
+        if len(set(known.values())) > 1:
+            return (f"scenario {name} ran on different map files in {' and '.join(map(str, known))} (their "
+                    f"{MAP_HASHES} differ): the episodes are not the same")
+    return None
+
+
+def map_hashes(scenario_list) -> dict[str, str]:
+    """{scenario name: sha256 hex of its map's YAML file followed by its image} for map:<file> scenarios."""
+    import hashlib
+
+    import yaml
+
+    hashes = {}
+    for scenario in scenario_list:
+        if scenario.map_file:
+            yaml_path = Path(scenario.map_file)
+            meta = yaml.safe_load(yaml_path.read_text())
+            digest = hashlib.sha256(yaml_path.read_bytes())
+            digest.update((yaml_path.parent / str(meta["image"])).read_bytes())
+            hashes[scenario.name] = digest.hexdigest()
+    return hashes
+
+
+def earlier_results(out: Path) -> list[str]:
+    """The files of an earlier evaluation in `out` (RESULT_FILES that exist)."""
+    return [name for name in RESULT_FILES if (Path(out) / name).exists()]
+
+
 def write_episodes(out: Path, rows: list[dict]) -> None:
     """`episodes.csv`: every metric of every episode (NaN where undefined), for statistics of your own;
     `map` is the scenario's fixed map (start, goal, obstacles) the episode ran on (empty in rows merged
@@ -562,7 +613,11 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
                           env.config.robot.dt, env.config.map.resolution)
     write_results(out, rows)
     write_episodes(out, episode_rows)
-    write_settings(out, {**dataclasses.asdict(cfg), "straight_turn_rad": robot.STRAIGHT_TURN_RAD})
+    settings = {**dataclasses.asdict(cfg), "straight_turn_rad": robot.STRAIGHT_TURN_RAD}
+    hashes = map_hashes(scenario_list)
+    if hashes:
+        settings[MAP_HASHES] = hashes
+    write_settings(out, settings)
     (out / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list],
                                              {s.name: s.description for s in scenario_list}))
     bar_charts(out, rows, labels, [s.name for s in scenario_list])
@@ -604,6 +659,9 @@ def parse(argv: Sequence[str]) -> EvalConfig:
                          f"{shape.map.size * shape.map.resolution:g} m map), got {cfg.clearance_reach}")
     if cfg.progress not in ("auto", "bar", "log"):
         raise UsageError(f"progress: must be auto, bar or log, got {cfg.progress!r}")
+    if not cfg.overwrite and earlier_results(Path(cfg.out)):
+        raise UsageError(f"out: {cfg.out} holds an earlier evaluation ({', '.join(earlier_results(Path(cfg.out)))}): "
+                         "choose another out, remove it, or pass overwrite=true to replace it")
     names = [p.strip() for p in cfg.planners.split(",") if p.strip()]
     if not names:
         raise UsageError("planners: empty list")

@@ -66,6 +66,10 @@ def read_pgm(path: Path) -> np.ndarray:
     dtype = np.dtype(np.uint8) if maxval < 256 else np.dtype(">u2")  # 16-bit PGM is big-endian
     count = width * height
     short = MapFileError(f"{path}: the PGM holds fewer than {width} x {height} pixels")
+    if data[pos:pos + 1] == b"#":  # a comment after maxval runs to the newline that ends the header
+        pos = data.find(b"\n", pos)
+        if pos < 0:
+            raise MapFileError(f"{path}: the PGM header ends early")
     if magic == b"P5":
         body = data[pos + 1:]  # exactly one whitespace character follows maxval
         if len(body) < count * dtype.itemsize:
@@ -75,7 +79,12 @@ def read_pgm(path: Path) -> np.ndarray:
         values = data[pos:].split()
         if len(values) < count:
             raise short
-        pixels = np.array([int(v) for v in values[:count]], np.int64)
+        try:
+            pixels = np.array([int(v) for v in values[:count]], np.int64)
+        except ValueError:
+            raise MapFileError(f"{path}: the plain PGM's pixels must be integers") from None
+    if pixels.max() > maxval:
+        raise MapFileError(f"{path}: a pixel value {int(pixels.max())} exceeds the PGM's maxval {maxval}")
     pixels = pixels.reshape(height, width)
     if maxval != 255:  # map_server reads 8-bit values: scale to 0..255
         pixels = np.round(pixels * 255.0 / maxval)
@@ -97,32 +106,62 @@ def load(yaml_path: str | Path) -> RosMap:
     mode = meta.get("mode", "trinary")
     if mode != "trinary":
         raise MapFileError(f"{yaml_path}: mode {mode!r}: only map_server's default 'trinary' mode is read")
-    resolution = float(meta["resolution"])
-    occupied_thresh, free_thresh = float(meta["occupied_thresh"]), float(meta["free_thresh"])
+    resolution = _number(yaml_path, meta, "resolution")
+    occupied_thresh, free_thresh = _number(yaml_path, meta, "occupied_thresh"), _number(yaml_path, meta, "free_thresh")
     if not 0 < resolution < math.inf:
         raise MapFileError(f"{yaml_path}: resolution must be a finite number > 0 m, got {resolution}")
     if not 0 <= free_thresh <= occupied_thresh <= 1:
         raise MapFileError(f"{yaml_path}: need 0 <= free_thresh <= occupied_thresh <= 1, got {free_thresh}, "
                            f"{occupied_thresh}")
     origin = meta["origin"]
-    if not (isinstance(origin, list) and len(origin) == 3):
-        raise MapFileError(f"{yaml_path}: origin must be [x, y, yaw], got {origin!r}")
+    try:
+        origin = tuple(float(v) for v in origin)
+    except (TypeError, ValueError):
+        origin = None
+    if origin is None or len(origin) != 3 or not all(map(math.isfinite, origin)):
+        raise MapFileError(f"{yaml_path}: origin must be [x, y, yaw] (numbers, m and rad), got {meta['origin']!r}")
+    negate = meta.get("negate", 0)
+    if negate not in (0, 1):  # map_server reads an int; YAML's true / false compare equal to 1 / 0
+        raise MapFileError(f"{yaml_path}: negate must be 0 or 1, got {negate!r}")
     pixels = read_pgm(yaml_path.parent / str(meta["image"])).astype(np.float64)
-    occupancy = pixels / 255.0 if int(meta.get("negate", 0)) else (255.0 - pixels) / 255.0
+    occupancy = pixels / 255.0 if negate else (255.0 - pixels) / 255.0
     occupied = occupancy > occupied_thresh
     unknown = ~occupied & ~(occupancy < free_thresh)
     return RosMap(occupied=np.flipud(occupied), unknown=np.flipud(unknown), resolution=resolution,
-                  origin=tuple(float(v) for v in origin))
+                  origin=origin)
 
 
-# Slack, in source cells, when deciding which source cells a target cell overlaps: edges that meet to
-# within float rounding (0.05 m into 0.1 m cells) are not counted as an overlap.
-EDGE_SLACK_CELLS = 1e-6
+def _number(yaml_path: Path, meta: dict, key: str) -> float:
+    """`meta[key]` as a float; MapFileError naming the file and the key if it is not a number."""
+    value = meta[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MapFileError(f"{yaml_path}: {key} must be a number, got {value!r}")
+    return float(value)
+
+
+# Relative slack when comparing cell edges: edges that meet to within float rounding (0.05 m into 0.1 m
+# cells, or a resolution stored in float32) are the same edge. Relative to the edge's coordinate (at least
+# one cell), since the rounding error of `count * resolution` grows with the count.
+EDGE_REL_TOL = 1e-6
+# Resolutions closer than this (relative) are the same: the map is used as it is, not resampled.
+SAME_RESOLUTION_REL_TOL = 1e-6
+
+
+def _slack(x):
+    """The slack, in the units of `x` (cells), for an edge at coordinate `x` (a float or an array)."""
+    return EDGE_REL_TOL * np.maximum(1.0, np.abs(x))
+
+
+def _same_resolution(source_res: float, target_res: float) -> bool:
+    return math.isclose(source_res, target_res, rel_tol=SAME_RESOLUTION_REL_TOL)
 
 
 def _cells(count: int, source_res: float, target_res: float) -> int:
     """Target cells that cover `count` source cells along one axis."""
-    return max(1, math.ceil(count * source_res / target_res - EDGE_SLACK_CELLS))
+    if _same_resolution(source_res, target_res):
+        return count
+    x = count * source_res / target_res
+    return max(1, math.ceil(x - float(_slack(x))))
 
 
 def resampled_shape(m: RosMap, resolution: float) -> tuple[int, int]:
@@ -139,9 +178,9 @@ def _overlaps(count: int, source_res: float, target_res: float) -> tuple[np.ndar
     whether it reaches beyond the source's `count` cells (int[n], int[n], bool[n])."""
     n = _cells(count, source_res, target_res)
     edges = np.arange(n + 1) * (target_res / source_res)  # target cell edges in source cells
-    lo = np.floor(edges[:-1] + EDGE_SLACK_CELLS).astype(np.int64)
-    hi = np.ceil(edges[1:] - EDGE_SLACK_CELLS).astype(np.int64)
-    return np.minimum(lo, count - 1), np.clip(hi, lo + 1, count), edges[1:] > count + EDGE_SLACK_CELLS
+    lo = np.floor(edges[:-1] + _slack(edges[:-1])).astype(np.int64)
+    hi = np.ceil(edges[1:] - _slack(edges[1:])).astype(np.int64)
+    return np.minimum(lo, count - 1), np.clip(hi, lo + 1, count), edges[1:] > count + _slack(count)
 
 
 def resample(m: RosMap, resolution: float) -> RosMap:
@@ -149,7 +188,7 @@ def resample(m: RosMap, resolution: float) -> RosMap:
     overlaps is occupied, else unknown if any is unknown or it reaches beyond the map's edge, else free.
     The origin (the lower-left corner) stays; the map may grow by part of a cell at its top and right."""
     resampled_shape(m, resolution)  # checks the resolution
-    if math.isclose(m.resolution, resolution, rel_tol=1e-6):
+    if _same_resolution(m.resolution, resolution):
         return m
     rows, cols = (_overlaps(n, m.resolution, resolution) for n in m.occupied.shape)
 

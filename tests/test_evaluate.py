@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import shutil
 from pathlib import Path
 
@@ -132,6 +133,17 @@ def test_episode_table_reproduces_the_summary_and_intervals_stay_in_range(cli_ou
             assert lo <= float(r["ci_low"]) <= float(r["ci_high"]) <= hi
 
 
+def test_an_earlier_evaluation_is_not_overwritten(cli_out, capsys):
+    """The same `out` again: exit 2 before anything runs, naming `out`; its files untouched. overwrite=true
+    lets it through."""
+    out, args = cli_out
+    before = {name: (out / name).read_bytes() for name in evaluate.RESULT_FILES}
+    assert evaluate.main(args) == 2
+    assert f"out: {out} holds an earlier evaluation (results.csv" in capsys.readouterr().err
+    assert {name: (out / name).read_bytes() for name in evaluate.RESULT_FILES} == before
+    assert evaluate.parse([*args, "overwrite=true"]).overwrite
+
+
 def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path):
     out, _ = cli_out
     other = tmp_path / "other"  # the same evaluation under another planner name stands in for a second run
@@ -146,6 +158,9 @@ def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path):
     md = (merged / "results.md").read_text()
     assert "| DWA copy |" in md and "| MPPI (MPC) |" in md
     assert evaluate.read_settings(merged)["clearance_reach"] == evaluate.CLEARANCE_REACH
+    before = (merged / "results.csv").read_bytes()  # a second merge into the same folder: refused
+    assert merge_eval.main([str(out), str(other), "--out", str(merged)]) == 2
+    assert (merged / "results.csv").read_bytes() == before
 
 
 def test_merge_refuses_results_of_other_settings(cli_out, tmp_path, capsys):
@@ -243,7 +258,11 @@ def test_a_ros_map_scenario_runs_its_levels_on_that_map(tmp_path):
                           f"max_steps={STEPS}", "map_dynamic=3", "map_goal_distance_min=4", "map_goal_distance_max=7",
                           f"out={out}", "progress=log"]) == 0
     rows = [r for r in _rows(out / "results.csv") if r["scenario"] == "map_room"]
-    assert {r["metric"] for r in rows} == set(evaluate.METRICS) and all(int(r["episodes"]) >= 0 for r in rows)
+    assert {r["metric"] for r in rows} == set(evaluate.METRICS)
+    assert all(int(r["episodes"]) == EPISODES for r in rows if r["metric"] in evaluate.RATES)
+    # the map files' hash is recorded: merge_eval and paired_eval refuse another map under the same name
+    digest = hashlib.sha256(path.read_bytes() + path.with_suffix(".pgm").read_bytes()).hexdigest()
+    assert evaluate.read_settings(out)[evaluate.MAP_HASHES] == {"map_room": digest}
     episodes = _rows(out / "episodes.csv")  # each episode's map: the scenario's rule, episodes cycle through them
     assert [int(r["map"]) for r in episodes if r["scenario"] == "map_room"] == [
         e % scenario.num_maps for e in range(EPISODES)] and scenario.num_maps == scenarios.MAX_MAPS

@@ -72,3 +72,34 @@ def test_bad_input_is_named(tmp_path, capsys):
     assert paired_eval.main([str(first), "--scenario", "x"]) == 2
     assert "--scenario: 'x'" in capsys.readouterr().err
     assert paired_eval.main([str(tmp_path / "missing.csv")]) == 2
+
+
+def test_evaluations_of_other_settings_or_maps_are_not_paired(tmp_path, capsys):
+    """The files' eval_config.yaml must agree (what merge_eval requires): another max_collisions changes
+    what success means, another map file under the same scenario name other episodes."""
+    from holonav_jax import evaluate
+
+    folders = [tmp_path / "a", tmp_path / "b"]
+    files = []
+    for folder, planner in zip(folders, ("A", "B")):
+        folder.mkdir()
+        files.append(write_episodes(folder / "episodes.csv", [(planner, "map_office", 0, 1, 1.0)]))
+    settings = {"max_steps": 600, "max_collisions": 0, evaluate.MAP_HASHES: {"map_office": "1f"}}
+    evaluate.write_settings(folders[0], settings)
+    evaluate.write_settings(folders[1], settings)
+    assert paired_eval.main(list(map(str, files))) == 0
+    assert "| map_office | A | B | 1 |" in capsys.readouterr().out
+    evaluate.write_settings(folders[1], {**settings, "max_collisions": 1})
+    assert paired_eval.main(list(map(str, files))) == 2
+    assert "max_collisions differs" in capsys.readouterr().err
+    evaluate.write_settings(folders[1], {**settings, evaluate.MAP_HASHES: {"map_office": "2e"}})
+    assert paired_eval.main(list(map(str, files))) == 2
+    assert "map_office ran on different map files" in capsys.readouterr().err
+    (folders[1] / evaluate.SETTINGS_FILE).unlink()  # an evaluation from before the settings were kept
+    assert paired_eval.main(list(map(str, files))) == 0
+    assert "no eval_config.yaml beside it" in capsys.readouterr().err
+
+
+def test_a_file_without_episodes_is_named(tmp_path, capsys):
+    empty = write_episodes(tmp_path / "empty.csv", [])
+    assert paired_eval.main([str(empty)]) == 2 and "no episodes in" in capsys.readouterr().err

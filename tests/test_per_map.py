@@ -57,3 +57,11 @@ def test_an_unknown_scenario_or_file_is_named(tmp_path, capsys):
     assert per_map.main([str(path), "--scenario", "obs5"]) == 0
     out = capsys.readouterr().out
     assert "### obs5" in out and "office" not in out
+
+
+def test_an_evaluation_passed_twice_is_refused(tmp_path, capsys):
+    """Its episodes would be counted twice (300 of 150, and a narrower interval)."""
+    path = _write(tmp_path / "episodes.csv", EPISODES)
+    with pytest.raises(per_map.InputError, match=r"episode 0 of 'A' on office is in .*episodes.csv and in"):
+        per_map.read_rows([path, tmp_path], None)
+    assert per_map.main([str(path), str(path)]) == 2 and "pass each evaluation once" in capsys.readouterr().err

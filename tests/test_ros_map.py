@@ -72,6 +72,16 @@ def test_save_then_load_round_trips_and_never_overwrites(tmp_path):
     (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="map.pgm", negate=0) + "mode: raw\n", "trinary"),
     (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="gone.pgm", negate=0), "gone.pgm"),
     (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="map.pgm", negate=0).replace("0.05", ".inf"), "finite"),
+    (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="map.pgm", negate=0).replace("0.05", "null"),
+     "resolution must be a number, got None"),
+    (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="map.pgm", negate=0).replace("0.65", "[0.65]"),
+     "occupied_thresh must be a number"),
+    (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="map.pgm", negate="'yes'"), "negate must be 0 or 1"),
+    (b"P5\n3 2\n255\n" + bytes(6), YAML.format(image="map.pgm", negate=0).replace("-1.5", "west"),
+     "origin must be"),
+    (b"P2\n3 2\n100\n0 0 0 0 0 300", None, "300 exceeds the PGM's maxval 100"),
+    (b"P2\n3 2\n255\n0 0 0 0 0 x", None, "must be integers"),
+    (b"P5\n3 2\n255# a comment, never ended", None, "header ends early"),
 ])
 def test_bad_files_are_clear_errors(tmp_path, body, yaml_text, message):
     path = _write(tmp_path, body)
@@ -79,6 +89,26 @@ def test_bad_files_are_clear_errors(tmp_path, body, yaml_text, message):
         path.write_text(yaml_text)
     with pytest.raises(ros_map.MapFileError, match=message):
         ros_map.load(path)
+
+
+def test_a_comment_after_maxval_is_not_read_as_pixels(tmp_path):
+    plain = ros_map.load(_write(tmp_path, b"P5\n3 2\n255\n" + PIXELS.tobytes(), name="a.pgm"))
+    commented = ros_map.load(_write(tmp_path, b"P5\n3 2\n255# made by hand\n" + PIXELS.tobytes(), name="b.pgm"))
+    np.testing.assert_array_equal(commented.occupied, plain.occupied)
+    np.testing.assert_array_equal(commented.unknown, plain.unknown)
+
+
+def test_a_resolution_stored_in_float32_is_the_resolution_it_rounds(tmp_path):
+    """0.1 and 0.05 m written as float32 (0.10000000149..., 0.0500000007...) size and resample a map as
+    0.1 and 0.05 do, at any size: the rounding error grows with the cell count, the tolerance with it."""
+    rng = np.random.default_rng(11)
+    for cells, source in ((150, 0.1), (1000, 0.1), (400, 0.05), (2000, 0.05)):
+        grid = rng.random((cells, cells)) < 0.1
+        exact = ros_map.RosMap(occupied=grid, unknown=np.zeros_like(grid), resolution=source, origin=(0.0, 0.0, 0.0))
+        rounded = exact._replace(resolution=float(np.float32(source)))
+        target = round(cells * source / 0.1)
+        assert ros_map.resampled_shape(rounded, 0.1) == ros_map.resampled_shape(exact, 0.1) == (target, target)
+        np.testing.assert_array_equal(ros_map.fit(rounded, target, 0.1), ros_map.fit(exact, target, 0.1))
 
 
 def test_fit_places_the_map_in_the_lower_left_corner(tmp_path):

@@ -41,3 +41,16 @@ def test_an_existing_output_is_refused_and_nothing_is_written(tmp_path):
     assert got.returncode == 2
     assert "out/eval_office_40m_agent6_12M_stage7_map_kind_seed2 exists" in got.stderr
     assert not (tmp_path / "runs" / "a6_s2_12M").exists()
+
+
+def test_an_existing_log_or_a_fraction_of_a_million_steps_is_refused(tmp_path):
+    run = tmp_path / "runs" / "a1_s0"
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text("agent: 1\nseed: 0\ntotal_steps: 8000000\n")
+    (tmp_path / "runs" / "a1_s0_16M.log").write_text("an earlier training's log\n")
+    before = _listing(tmp_path)
+    got = _run("runs/a1_s0", cwd=tmp_path)
+    assert got.returncode == 2 and "runs/a1_s0_16M.log exists; nothing was started" in got.stderr
+    got = _run("runs/a1_s0", cwd=tmp_path, env_extra={"TOTAL_STEPS": "12500000"})  # would be named _12M
+    assert got.returncode == 2 and "TOTAL_STEPS=12500000 must be a whole number of millions" in got.stderr
+    assert _listing(tmp_path) == before

@@ -27,23 +27,41 @@ def _to_plain(node: Any) -> Any:
     return node
 
 
-def parse(schema: type, args: Sequence[str], defaults: dict[str, Any] | None = None) -> Any:
-    """An instance of `schema` with `defaults` (dotted keys) and then `args` (`key=value`) applied."""
+def parse(schema: type, args: Sequence[str], defaults: dict[str, Any] | Any = None) -> Any:
+    """An instance of `schema` with `defaults` and then `args` (`key=value`) applied. `defaults` is a dict
+    of dotted keys (a preset) or an instance of `schema` (a saved run's config, its strings as they are)."""
     base = OmegaConf.structured(schema())
     OmegaConf.set_readonly(base, False)
     for arg in args:
         if "=" not in arg:
             raise UsageError(f"argument {arg!r} is not key=value (see --help)")
     try:
-        if defaults:
+        if dataclasses.is_dataclass(defaults):
+            base = OmegaConf.merge(base, OmegaConf.structured(defaults))
+        elif defaults:
             dotlist = [f"{k}={_dotlist_value(v)}" for k, v in defaults.items()]
             base = OmegaConf.merge(base, OmegaConf.from_dotlist(dotlist))
-        base = OmegaConf.merge(base, OmegaConf.from_dotlist(list(args)))
-        return _to_plain(OmegaConf.to_object(base))
+        merged = OmegaConf.merge(base, OmegaConf.from_dotlist(list(args)))
+        return _to_plain(OmegaConf.to_object(merged))
     except OmegaConfBaseException as err:
         key = getattr(err, "full_key", None)
         msg = str(err.msg).splitlines()[0] if getattr(err, "msg", None) else str(err).splitlines()[0]
-        raise UsageError(f"{key}: {msg}" if key else msg) from None
+        if key:
+            raise UsageError(f"{key}: {msg}") from None
+        raise UsageError(_name_the_argument(base, args) or msg) from None
+
+
+def _name_the_argument(base: Any, args: Sequence[str]) -> str | None:
+    """For an error OmegaConf reports without its key (a bad element of a list): the first argument that
+    fails on its own, as 'key: cannot use value' (None if none fails alone)."""
+    for arg in args:
+        key, value = arg.split("=", 1)
+        try:
+            OmegaConf.merge(base, OmegaConf.from_dotlist([arg]))
+        except OmegaConfBaseException as err:
+            reason = str(err).splitlines()[0].replace("Value '$VALUE' of type '$VALUE_TYPE'", "an element")
+            return f"{key}: cannot use {value!r} ({reason})"
+    return None
 
 
 def _dotlist_value(v: Any) -> str:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import io
 import math
 import os
 import shutil
@@ -46,10 +47,14 @@ from holonav_jax.train_config import PRESETS, TrainConfig, validate
 RESUME_KEYS = ("total_steps", "progress", "resume")
 # What a run started from another's checkpoint cannot set: they decide the state it takes over.
 INIT_FROM_FIXED_KEYS = ("agent", "seed", "num_seeds", "preset", "resume")
+# ... and what it cannot change: the checkpoint's stage goes on (a stage switch is the curriculum's), and
+# annealing on or off is another optimizer state.
+INIT_FROM_KEPT_KEYS = ("curriculum.start_stage", "ppo.anneal_learning_rate")
 # Settings that are not part of what a run computes: left out of the "changed settings" a start reports.
 NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "progress", "total_steps", "checkpoint_every",
                      "keep_checkpoints")
 CONFIG_FILE, METRICS_FILE, STAGES_FILE = "config.yaml", "metrics.csv", "stage_history.csv"
+LOCK_FILE = ".lock"  # held (flock) by the process training into the folder
 CHECKPOINT_DIR = "checkpoints"
 
 METRIC_COLUMNS = (
@@ -90,8 +95,7 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
             raise UsageError(f"resume: cannot read {run_dir / CONFIG_FILE}: {err}") from None
         saved = cfg
         overrides = {k: v for k, v in pairs.items() if k != "resume"}
-        cfg = cli.parse(TrainConfig, [f"{k}={v}" for k, v in overrides.items()],
-                        defaults=_flatten(cfg))
+        cfg = cli.parse(TrainConfig, [f"{k}={v}" for k, v in overrides.items()], defaults=cfg)
         cfg = dataclasses.replace(cfg, resume=str(run_dir))
         if cfg.total_steps != saved.total_steps and cfg.ppo.anneal_learning_rate:
             raise UsageError("total_steps: cannot change when resuming a run with ppo.anneal_learning_rate "
@@ -142,8 +146,14 @@ def _resolve_init_from(pairs: dict[str, str]) -> tuple[TrainConfig, Path]:
     for key in ("env.agent", "env.stage"):
         if key in pairs:
             raise UsageError(f"{key}: cannot be given with init_from (set by the source run)")
-    base = _flatten(dataclasses.replace(saved, resume=""))
+    base = dataclasses.replace(saved, resume="")
     cfg = cli.parse(TrainConfig, [f"{k}={v}" for k, v in pairs.items()], defaults=base).with_env_resolved()
+    before, after = _flatten(saved), _flatten(cfg)
+    for key in INIT_FROM_KEPT_KEYS:
+        if after[key] != before[key]:
+            why = ("the run goes on in the checkpoint's stage; the curriculum moves it"
+                   if key == "curriculum.start_stage" else "it changes the optimizer state's structure")
+            raise UsageError(f"{key}: cannot change with init_from ({why}; the source run has {before[key]})")
     run_dir = Path(cfg.runs_dir) / cfg.run_name
     if run_dir.exists():
         raise UsageError(f"name: run folder {run_dir} exists; pick another name=")
@@ -157,13 +167,12 @@ def changed_settings(before: TrainConfig, after: TrainConfig) -> list[str]:
 
 
 def _flatten(cfg: Any, prefix: str = "") -> dict[str, Any]:
+    """{dotted key: value} of every leaf of a config."""
     out = {}
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
         if dataclasses.is_dataclass(value):
             out.update(_flatten(value, f"{prefix}{f.name}."))
-        elif isinstance(value, str):
-            out[prefix + f.name] = f"'{value}'" if value else "''"
         else:
             out[prefix + f.name] = value
     return out
@@ -176,8 +185,9 @@ class CsvLog:
     def __init__(self, path: Path, columns: Sequence[str], keep_until_update: int | None):
         self.path, self.columns = path, list(columns)
         if keep_until_update is not None and path.exists():
-            with path.open() as f:
-                rows = [r for r in csv.DictReader(f) if int(r["update"]) <= keep_until_update]
+            with path.open(newline="") as f:
+                rows = [r for r in csv.DictReader(f) if _complete(r, self.columns)
+                        and int(r["update"]) <= keep_until_update]
             tmp = path.with_suffix(".tmp")
             with tmp.open("w", newline="") as f:
                 w = csv.DictWriter(f, self.columns)
@@ -189,8 +199,17 @@ class CsvLog:
                 csv.writer(f).writerow(self.columns)
 
     def append(self, rows: list[dict[str, Any]]) -> None:
-        with self.path.open("a", newline="") as f:
-            csv.DictWriter(f, self.columns).writerows(rows)
+        text = io.StringIO(newline="")
+        csv.DictWriter(text, self.columns).writerows(rows)
+        with self.path.open("a", newline="") as f:  # one write: a kill leaves at most one partial row
+            f.write(text.getvalue())
+
+
+def _complete(row: dict[str, Any], columns: Sequence[str]) -> bool:
+    """Whether a row read back holds every column and an integer update (not one cut short by a kill)."""
+    if None in row or any(row.get(c) is None for c in columns):
+        return False
+    return row["update"].isdigit()
 
 
 def _per_episode(episodes: float, total: float) -> float:
@@ -326,23 +345,64 @@ def run(cfg: TrainConfig, run_dir: Path, resuming: bool) -> int:
     still stops cleanly, and it saves a checkpoint (of update 0 if need be): a stopped run stays
     resumable. A run whose loss or parameters turn non-finite saves nothing more (resumed from its last
     good state, the same numbers would diverge the same way)."""
-    with stop_signals() as stop:
+    with stop_signals() as stop, contextlib.ExitStack() as held:
         try:
-            return _run(cfg, run_dir, resuming, stop)
-        except KeyboardInterrupt as why:  # a second signal before the loop: nothing to save yet
-            print(f"\n[train] interrupted ({why or 'Ctrl-C'}) before the training state existed", file=sys.stderr)
-            if not resuming and run_dir.exists():
-                print(f"[train] {run_dir} holds no checkpoint: remove it to start again", file=sys.stderr)
+            return _run(cfg, run_dir, resuming, stop, held)
+        except KeyboardInterrupt as why:  # a second signal before the loop (or while `init_from` saves)
+            latest = saved_checkpoints(run_dir)
+            if latest:
+                print(f"\n[train] interrupted ({why or 'Ctrl-C'}); the latest checkpoint is update {latest[-1]}: "
+                      f"continue with resume={run_dir}", file=sys.stderr)
+            else:
+                print(f"\n[train] interrupted ({why or 'Ctrl-C'}) before the training state existed",
+                      file=sys.stderr)
+                if not resuming and run_dir.exists():
+                    print(f"[train] {run_dir} holds no checkpoint: remove it to start again", file=sys.stderr)
             return 130
 
 
-def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> int:
+class RunFolderBusy(RuntimeError):
+    """Another process is training into the run folder."""
+
+
+@contextlib.contextmanager
+def hold_run_folder(run_dir: Path):
+    """Inside, this process holds the run folder's lock (an exclusive `flock` on `LOCK_FILE`, released
+    when the process ends however it ends); RunFolderBusy if another process holds it. Where the file
+    system has no flock (some network file systems), the folder is used unlocked."""
+    import fcntl
+
+    with (run_dir / LOCK_FILE).open("a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise RunFolderBusy(f"{run_dir} is in use by another training process (it holds "
+                                f"{run_dir / LOCK_FILE}); wait for it to stop, or stop it first") from None
+        except OSError:
+            pass  # no locking on this file system
+        yield
+
+
+def saved_checkpoints(run_dir: Path) -> list[int]:
+    """The updates of the complete checkpoints in a run folder, oldest first (orbax writes a checkpoint
+    under a temporary name and renames it to its step when complete)."""
+    folder = run_dir / CHECKPOINT_DIR
+    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
+
+
+def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, held: contextlib.ExitStack) -> int:
     import jax
     import numpy as np
 
     from holonav_jax import checkpoint, trainer
 
     primary = jax.process_index() == 0  # writes the run folder's files (every process saves checkpoints)
+    if resuming and primary:  # before anything reads or trims the folder's files
+        try:
+            held.enter_context(hold_run_folder(run_dir))
+        except RunFolderBusy as err:
+            print(f"error: resume: {err}", file=sys.stderr)
+            return 2
     prog = trainer.make_program(cfg)
     init = trainer.make_init(prog)
     seed_keys = jax.vmap(jax.random.PRNGKey)(np.arange(cfg.seed, cfg.seed + cfg.num_seeds))
@@ -367,11 +427,14 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
         if started is None:
             return 2
         state, cfg = started
+        if primary:
+            held.enter_context(hold_run_folder(run_dir))  # just created: no one else can hold it
         done_updates, resuming = int(np.asarray(state.update).max()), True
         store.save(done_updates, state)  # the new folder is resumable from its first moment
     else:
         if primary:
             run_dir.mkdir(parents=True)
+            held.enter_context(hold_run_folder(run_dir))
             (run_dir / CONFIG_FILE).write_text(cli.to_yaml(cfg))
         print(f"[train] {run_dir}: agent {cfg.agent}, {cfg.num_seeds} seed(s) x {cfg.num_envs} environments on "
               f"{jax.device_count()} {jax.devices()[0].platform} device(s); building level pools...", flush=True)
@@ -434,9 +497,17 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest) -> 
     finally:
         if progress is not None:
             progress.close()
-        if state is not None and unsaved:
-            store.save(done_updates, state)
-        store.close()
+        try:
+            if state is not None and unsaved:
+                store.save(done_updates, state)
+        except KeyboardInterrupt as why:  # a second signal while the last checkpoint was written
+            latest = saved_checkpoints(run_dir)
+            kept = f"the latest complete one is update {latest[-1]}" if latest else "no checkpoint is complete"
+            print(f"\n[train] interrupted again ({why}) while saving update {done_updates}: that save was cut "
+                  f"short; {kept}", file=sys.stderr)
+            status = 130
+        finally:
+            store.close()
     if status == 0:
         print(f"[train] done: {done_updates} updates, {done_updates * cfg.steps_per_update:,} steps per seed "
               f"-> {run_dir}")

@@ -88,7 +88,8 @@ class TrainConfig:
     resume: str = ""  # a run folder to continue from its latest checkpoint
     # A checkpoint to start a new run from: a run folder (its latest) or runs/<name>/checkpoints/<update>. The
     # parameters, optimizer, environments, level pool, stage and update count come from it; every number
-    # of this config (stage table, rewards, PPO, curriculum) replaces the checkpoint's.
+    # of this config (stage table, rewards, PPO, curriculum) replaces the checkpoint's, except
+    # curriculum.start_stage and ppo.anneal_learning_rate, which must stay the source's (train.py).
     init_from: str = ""
     preset: str = "cpu"  # "cpu" or "gpu": the defaults of `network` and `num_envs` (see PRESETS)
     progress: str = "auto"  # "auto" (a bar on a terminal), "bar" or "log"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -29,6 +30,7 @@ TINY = ["agent=1", "num_seeds=2", "num_envs=16", "ppo.rollout_steps=16", "ppo.nu
         "curriculum.min_episodes=50", "progress=log"]
 SEEDS = 2
 UPDATES = 8  # of the straight CLI run (256 steps each): 4 chunks
+TINY_CHUNK = 2  # TINY's updates_per_chunk
 
 
 @pytest.fixture(autouse=True)
@@ -228,6 +230,27 @@ def test_resume_accepts_only_the_length_and_the_progress(tmp_path):
         train.resolve(["env.agent=2", f"runs_dir={tmp_path}"], 1)
 
 
+def test_a_saved_config_resumes_with_its_strings_as_they_were(tmp_path):
+    """A name or folder with quotes, commas or '=' in it reads back unchanged (it once broke the resume)."""
+    odd = "it's a=b, [c]"
+    cfg = cli.parse(TrainConfig, ["total_steps=4096"]).with_env_resolved()
+    saved = dataclasses.replace(cfg, name=odd, runs_dir=f"{tmp_path}/'x'")
+    (tmp_path / train.CONFIG_FILE).write_text(cli.to_yaml(saved))
+    resumed = train.resolve([f"resume={tmp_path}"], 1)[0]
+    assert (resumed.name, resumed.runs_dir) == (odd, f"{tmp_path}/'x'")
+
+
+def test_csv_log_drops_a_row_cut_short_by_a_kill(tmp_path):
+    path = tmp_path / "metrics.csv"
+    log = train.CsvLog(path, ["seed", "update", "loss"], None)
+    log.append([{"seed": 0, "update": u, "loss": u / 10} for u in (1, 2)])
+    for partial in ("0", "0,1", "0,3,0.3,extra"):  # a kill in the middle of the next row (update 3 or 17)
+        with path.open("a") as f:
+            f.write(partial)
+        train.CsvLog(path, ["seed", "update", "loss"], keep_until_update=2)
+        assert [(r["update"], r["loss"]) for r in csv.DictReader(path.open())] == [("1", "0.1"), ("2", "0.2")]
+
+
 def test_csv_log_drops_the_rows_past_the_checkpoint_on_resume(tmp_path):
     path = tmp_path / "metrics.csv"
     log = train.CsvLog(path, ["seed", "update", "loss"], None)
@@ -324,6 +347,8 @@ def test_pool_reserve_must_fit_the_pool():
     (["network.scan_channels=[0,32]"], "network.scan_channels"),
     (["ppo.adam_eps=0"], "ppo.adam_eps"),
     (["curriculum.step_back=true", "curriculum.step_back_success=0.9"], "curriculum.step_back_success"),
+    (["network.scan_groups=[8,3.5]"], "network.scan_groups: cannot use '[8,3.5]'"),  # a bad element of a list
+    (["seed=1", "env.stages.size=[a,b,c,d,e,f,g]"], "env.stages.size: cannot use"),
 ])
 def test_bad_cli_input_exits_2_naming_the_key(args, key, tmp_path, capsys):
     assert train.main([*args, f"runs_dir={tmp_path}"]) == 2
@@ -619,6 +644,8 @@ def test_init_from_trains_with_the_new_numbers(cli_runs, tmp_path, capsys):
     (["name=agent", "agent=2"], "agent"),
     (["total_steps=4096"], "name"),
     (["name=both", "resume=x"], "resume"),
+    (["name=later", "curriculum.start_stage=3"], "curriculum.start_stage: cannot change with init_from"),
+    (["name=annealed", "ppo.anneal_learning_rate=true"], "ppo.anneal_learning_rate: cannot change with init_from"),
 ])
 def test_init_from_bad_input_exits_2_naming_the_key_and_creates_nothing(cli_runs, tmp_path, capsys, args, key):
     root, _ = cli_runs
@@ -626,6 +653,48 @@ def test_init_from_bad_input_exits_2_naming_the_key_and_creates_nothing(cli_runs
     err = capsys.readouterr().err
     assert key in err and err.startswith("error: ")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_init_from_a_changed_shape_names_the_arrays_that_differ(cli_runs, tmp_path, capsys):
+    root, _ = cli_runs
+    assert train.main([f"init_from={root / 'straight'}", f"runs_dir={tmp_path}", "name=wider", "num_envs=32"]) == 2
+    err = capsys.readouterr().err
+    assert "arrays differ in shape or dtype (rollout." in err and "settings changed from" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_folder_in_use_is_not_resumed(cli_runs, tmp_path, capsys):
+    """While a process holds the folder's lock (a training into it), a resume exits 2 and touches nothing."""
+    root, _ = cli_runs
+    run = tmp_path / "busy"
+    shutil.copytree(root / "straight", run)
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    with train.hold_run_folder(run):
+        assert train.main([f"resume={run}", f"total_steps={2 * UPDATES * 256}"]) == 2
+    assert f"{run} is in use by another training process" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+    with train.hold_run_folder(run):  # released when the holder is done
+        pass
+
+
+def test_a_second_signal_while_saving_names_the_latest_complete_checkpoint(cli_runs, tmp_path, capsys, monkeypatch):
+    """A signal that cuts the last save short: exit 130, and the message names the checkpoint that is
+    complete instead of telling the user to remove a folder that holds checkpoints."""
+    from holonav_jax import checkpoint
+
+    root, _ = cli_runs
+    run = tmp_path / "cut"
+    shutil.copytree(root / "straight", run)
+
+    def interrupted(self, step, state):
+        raise KeyboardInterrupt("SIGINT")
+
+    monkeypatch.setattr(checkpoint.Store, "save", interrupted)
+    assert train.main([f"resume={run}", f"total_steps={(UPDATES + TINY_CHUNK) * 256}"]) == 130
+    err = capsys.readouterr().err
+    assert f"that save was cut short; the latest complete one is update {UPDATES}" in err
+    assert "remove it" not in err and _saved(run)[-1] == UPDATES
+    assert train.saved_checkpoints(run) == _saved(run)
 
 
 def test_init_from_something_that_is_not_a_checkpoint(cli_runs, tmp_path, capsys):

@@ -50,6 +50,9 @@ INIT_FROM_FIXED_KEYS = ("agent", "seed", "num_seeds", "preset", "resume")
 # ... and what it cannot change: the checkpoint's stage goes on (a stage switch is the curriculum's), and
 # annealing on or off is another optimizer state.
 INIT_FROM_KEPT_KEYS = ("curriculum.start_stage", "ppo.anneal_learning_rate")
+# With annealing on, the schedule's position is the optimizer's step count, taken over from the source:
+# other optimizer steps per update would put it elsewhere (fewer epochs: the rate would already be 0).
+INIT_FROM_ANNEALED_KEYS = ("ppo.epochs", "ppo.num_minibatches")
 # Settings that are not part of what a run computes: left out of the "changed settings" a start reports.
 NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "progress", "total_steps", "checkpoint_every",
                      "keep_checkpoints")
@@ -149,10 +152,11 @@ def _resolve_init_from(pairs: dict[str, str]) -> tuple[TrainConfig, Path]:
     base = dataclasses.replace(saved, resume="")
     cfg = cli.parse(TrainConfig, [f"{k}={v}" for k, v in pairs.items()], defaults=base).with_env_resolved()
     before, after = _flatten(saved), _flatten(cfg)
-    for key in INIT_FROM_KEPT_KEYS:
+    for key in INIT_FROM_KEPT_KEYS + (INIT_FROM_ANNEALED_KEYS if saved.ppo.anneal_learning_rate else ()):
         if after[key] != before[key]:
-            why = ("the run goes on in the checkpoint's stage; the curriculum moves it"
-                   if key == "curriculum.start_stage" else "it changes the optimizer state's structure")
+            why = {"curriculum.start_stage": "the run goes on in the checkpoint's stage; the curriculum moves it",
+                   "ppo.anneal_learning_rate": "it changes the optimizer state's structure"}.get(
+                key, "with ppo.anneal_learning_rate the schedule counts the source's optimizer steps")
             raise UsageError(f"{key}: cannot change with init_from ({why}; the source run has {before[key]})")
     run_dir = Path(cfg.runs_dir) / cfg.run_name
     if run_dir.exists():

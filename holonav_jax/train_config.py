@@ -44,11 +44,15 @@ class PPOConfig:
     learning_rate: float = 3e-4  # arena
     # Linear decay to 0 over the run's optimizer steps (num_updates x epochs x num_minibatches); the
     # schedule is part of the compiled program, so total_steps cannot change on resume while it is on.
+    # A run started from a checkpoint (init_from) takes over the optimizer's step count: its rate is the
+    # new schedule's (over its total_steps) at that count.
     anneal_learning_rate: bool = False
     adam_eps: float = 1e-5  # Adam's epsilon (the common PPO choice; optax's default is 1e-8)
     clip_epsilon: float = 0.22  # arena
     entropy_coef: float = 0.005  # arena
-    value_coef: float = 0.22  # arena
+    # arena's 0.22, on a value loss of 0.5 x MSE (stable-baselines3, which arena trains with, has no 0.5:
+    # the weight is half of arena's)
+    value_coef: float = 0.22
     max_grad_norm: float = 0.5  # arena
     epochs: int = 3  # arena
     # Minibatches of whole environment sequences per epoch: 16 x 32 sequences x 64 steps = 2,048 samples

@@ -180,6 +180,8 @@ def test_a_complete_sample_without_success_keeps_the_stage(tiny_program):
     new, metrics = chunk(short)
     assert np.all(np.asarray(metrics["episodes"]) >= prog.cfg.num_envs)
     assert np.all(np.asarray(metrics["successes"]) == 0)
+    # each update's sample is one whole episode per environment (each starts and ends within the rollout)
+    assert np.all(np.asarray(metrics["sample_episodes"]) == prog.cfg.num_envs)
     assert np.all(np.asarray(new.curriculum.episodes) == 0)  # the last update's sample was decided, restarted
     np.testing.assert_array_equal(np.asarray(metrics["next_stage"]), np.asarray(metrics["stage"]))
     assert np.all(np.asarray(new.env_params.stage) == 1)
@@ -238,6 +240,31 @@ def test_a_saved_config_resumes_with_its_strings_as_they_were(tmp_path):
     (tmp_path / train.CONFIG_FILE).write_text(cli.to_yaml(saved))
     resumed = train.resolve([f"resume={tmp_path}"], 1)[0]
     assert (resumed.name, resumed.runs_dir) == (odd, f"{tmp_path}/'x'")
+
+
+def test_init_from_an_annealed_run_keeps_its_optimizer_steps_per_update(tmp_path):
+    """The annealing schedule's position is the optimizer's step count, which the new run takes over:
+    other epochs or minibatches would move it (with 1 epoch of 3, a run branched at 40 % of its updates
+    would train at a rate of 0). Without annealing they may change."""
+    for anneal in (True, False):
+        source = tmp_path / f"source_{anneal}"
+        source.mkdir()
+        cfg = cli.parse(TrainConfig, [f"ppo.anneal_learning_rate={anneal}"]).with_env_resolved()
+        (source / train.CONFIG_FILE).write_text(cli.to_yaml(cfg))
+        start = [f"init_from={source}", "name=branch", f"runs_dir={tmp_path}"]
+        for arg, key in (("ppo.epochs=1", "ppo.epochs"), ("ppo.num_minibatches=8", "ppo.num_minibatches")):
+            if anneal:
+                with pytest.raises(cli.UsageError, match=f"{key}: cannot change with init_from .*optimizer steps"):
+                    train.resolve([*start, arg], 1)
+            else:
+                assert str(_flatten_value(train.resolve([*start, arg], 1)[0], key)) == arg.split("=")[1]
+        assert train.resolve([*start, "ppo.learning_rate=1e-4"], 1)[0].ppo.learning_rate == 1e-4
+
+
+def _flatten_value(cfg, key):
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
 
 
 def test_csv_log_drops_a_row_cut_short_by_a_kill(tmp_path):

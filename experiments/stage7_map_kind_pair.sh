@@ -41,6 +41,11 @@ eval_office="$docs/eval_office_40m_agent${agent}_${millions}M_stage7_map_kind_se
 for path in "$default_run" "$mixed_run" "$default_run.log" "$mixed_run.log" "$eval_scenarios" "$eval_office"; do
   [[ ! -e "$path" ]] || { echo "stage7_map_kind_pair.sh: $path exists; nothing was started" >&2; exit 2; }
 done
+python -c "import jax, holonav_jax" 2>/dev/null || {
+  echo "stage7_map_kind_pair.sh: python cannot import jax and holonav_jax (activate the project's virtualenv:" \
+    ". .venv/bin/activate); nothing was started" >&2
+  exit 2
+}
 [[ -f "$office" ]] || python experiments/office_map.py "$office"
 
 echo "== $source_run (agent $agent, seed $seed) -> $default_run (default table), $mixed_run (stage 7 mixed)"

@@ -54,3 +54,19 @@ def test_an_existing_log_or_a_fraction_of_a_million_steps_is_refused(tmp_path):
     got = _run("runs/a1_s0", cwd=tmp_path, env_extra={"TOTAL_STEPS": "12500000"})  # would be named _12M
     assert got.returncode == 2 and "TOTAL_STEPS=12500000 must be a whole number of millions" in got.stderr
     assert _listing(tmp_path) == before
+
+
+def test_a_python_without_the_project_is_refused_before_anything_is_copied(tmp_path):
+    """Started outside the virtualenv, both trainings would fail after the run was copied, and the copy
+    would block the next try."""
+    run = tmp_path / "runs" / "a1_s0"
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text("agent: 1\nseed: 0\ntotal_steps: 8000000\n")
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python").write_text("#!/bin/sh\nexit 1\n")  # a python that cannot import jax
+    (bin_dir / "python").chmod(0o755)
+    before = _listing(tmp_path)
+    got = _run("runs/a1_s0", cwd=tmp_path, env_extra={"PATH": f"{bin_dir}:/usr/bin:/bin"})
+    assert got.returncode == 2 and "cannot import jax and holonav_jax" in got.stderr
+    assert _listing(tmp_path) == before

@@ -6,6 +6,8 @@ Ctrl-C never leaves a half-written checkpoint as the latest one; the last `keep`
 
 from __future__ import annotations
 
+import contextlib
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -114,8 +116,9 @@ class Store:
         restore_args = jax.tree_util.tree_map(lambda _: ocp.ArrayRestoreArgs(sharding=sharding), target)
         path = self.directory / str(step) / ITEM
         try:
-            restored = ocp.PyTreeCheckpointer().restore(
-                path, args=ocp.args.PyTreeRestore(item=target, restore_args=restore_args, transforms={}))
+            with _without_context_warnings():
+                restored = ocp.PyTreeCheckpointer().restore(
+                    path, args=ocp.args.PyTreeRestore(item=target, restore_args=restore_args, transforms={}))
         except Exception as err:  # noqa: BLE001
             raise CheckpointError(f"checkpoint {self.directory / str(step)} cannot be restored "
                                   f"({type(err).__name__}: {str(err).splitlines()[0][:300]})") from None
@@ -142,3 +145,22 @@ def _dotted(path) -> str:
         else:
             parts.append(str(key))
     return ".".join(parts)
+
+
+class _ContextWarningFilter(logging.Filter):
+    """Drops orbax's warning, one per array of a partial restore, that the array's reader was made
+    without a shared TensorStore context (a memory note about OCDBT caches; a policy's few arrays need
+    none), which buried the evaluation's own output."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "created with ts_context=None" not in record.getMessage()
+
+
+@contextlib.contextmanager
+def _without_context_warnings():
+    logger, dropped = logging.getLogger("absl"), _ContextWarningFilter()
+    logger.addFilter(dropped)
+    try:
+        yield
+    finally:
+        logger.removeFilter(dropped)

@@ -556,14 +556,19 @@ def test_seeds_in_one_program_train_independently(reference):
     assert not all(_close(a, b, ("loss", "mean_return"), 1e-4) for a, b in zip(by_seed[0], by_seed[1]))
 
 
-def test_evaluation_loads_one_seeds_policy_from_the_latest_checkpoint(cli_runs):
+def test_evaluation_loads_one_seeds_policy_from_the_latest_checkpoint(cli_runs, caplog):
     """`evaluate.load_policy("runs/x@1")`: seed 1's network parameters, as a full restore of the run's
-    latest training state has them (a partial restore of the parameters alone), and its label."""
+    latest training state has them (a partial restore of the parameters alone), and its label; without
+    orbax's warning per array about TensorStore contexts (160 lines for one policy of the defaults)."""
+    import logging
+
     from holonav_jax import checkpoint, evaluate
     root, steps = cli_runs
     assert steps["end"]["status"] == 0, steps["end"]["err"][-3000:]
     run = root / "straight"
-    policy = evaluate.load_policy(f"{run}@1", lambda agent: evaluate.env_for(agent, 64))
+    with caplog.at_level(logging.WARNING):
+        policy = evaluate.load_policy(f"{run}@1", lambda agent: evaluate.env_for(agent, 64))
+    assert not [r for r in caplog.records if "ts_context" in r.getMessage()]
     assert (policy.name, policy.agent) == ("agent 1 (straight, seed 1)", 1)
     cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
     prog = trainer.make_program(validate(cfg, jax.device_count()))

@@ -13,7 +13,10 @@ scenario, like the paper's), `bars_<metric>.png`, and
 poses with time stamps, obstacle tracks with start and end times).
 
 An `out` that holds an earlier evaluation's results is refused (exit 2, nothing runs) unless
-`overwrite=true`.
+`overwrite=true`. Everything is written to a hidden folder inside `out` first and moved into place when
+the evaluation has finished: one that fails or is stopped leaves `out` as it was, and one that replaces an
+earlier evaluation (`overwrite=true`) leaves no file of it behind (not even the figure of a scenario it
+did not run again).
 
 Scenarios: the built-in ones (`scenarios.SCENARIOS`, or `all`) and `map:<file.yaml>`, a ROS map_server
 map (resampled to 0.1 m cells, at most 100 m a side; one larger than 20 m runs in a larger square, for
@@ -29,11 +32,14 @@ that is not a run) exits with status 2 and names it before anything heavy runs.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import functools
 import math
+import shutil
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -71,6 +77,10 @@ COMPARABLE_SETTINGS = ("max_steps", "max_collisions", "clearance_reach", "map_dy
 MAP_HASHES = "map_sha256"
 # The files an evaluation writes whose presence in `out` means earlier results (refused unless overwrite).
 RESULT_FILES = ("results.csv", "episodes.csv", "results.md", SETTINGS_FILE)
+# The figures written beside them, removed with them when `overwrite=true` replaces an evaluation.
+FIGURE_PATTERNS = ("bars_*.png", "trajectories_*.png")
+# The hidden folder inside `out` an evaluation writes to until it has finished.
+STAGING_PREFIX = ".evaluate-"
 # robot.STRAIGHT_TURN_RAD (rad per step), recorded since 2026-12-17 (experiments/eval_straight_threshold.py
 # changes it); folders written before it was recorded all ran on the step fixed that day, with this value.
 STRAIGHT_TURN_RAD_UNRECORDED = 1e-3
@@ -552,6 +562,29 @@ def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str,
     plt.close(fig)
 
 
+@contextlib.contextmanager
+def staged_output(out: Path, replace: bool):
+    """A hidden folder inside `out` (created if missing) to write an evaluation to. When the block ends
+    normally its files move into `out`, with `replace` after the earlier evaluation's results and figures
+    are removed from it; on an error or Ctrl-C the folder is removed and `out` stays as it was."""
+    out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    if replace:
+        for name in RESULT_FILES:
+            (out / name).unlink(missing_ok=True)
+        for pattern in FIGURE_PATTERNS:
+            for path in out.glob(pattern):
+                path.unlink()
+    for path in sorted(staging.iterdir()):
+        path.replace(out / path.name)
+    staging.rmdir()
+
+
 # ------------------------------------------------------------------------------------------ main
 def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
     """Run everything `cfg` asks for; returns the result rows (also written to `cfg.out`)."""
@@ -580,47 +613,47 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
         if scenario.map_file:
             params_for(env_for_agent(loaded[0].agent, scenarios_lib.map_cells(scenario)), scenario)
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict] = []
-    episode_rows: list[dict] = []
-    labels = [p.name for p in loaded]
-    bar = _progress(cfg, len(loaded) * len(scenario_list))
-    for scenario in scenario_list:
-        runs = []
-        cells = scenarios_lib.map_cells(scenario)
-        # A classic planner is made for its environment's shape; a trained policy acts in any.
-        policies = [load_policy(n, functools.partial(env_for_agent, map_size=cells)) if n in CLASSIC else p
-                    for n, p in zip(names, loaded)]
-        for policy in policies:
-            env = env_for_agent(policy.agent, cells)
-            params = params_for(env, scenario)
-            start, rec = run_episodes(env, params, policy, scenario, cfg.episodes, cfg.max_steps,
-                                      cfg.clearance_reach)
-            shortest = shortest_paths(env, params, scenario, np.asarray(start))
-            table = episode_table(start, rec, shortest, env.config.robot.dt, cfg.max_collisions)
-            for m in METRICS:
-                s = metrics_lib.summarize(table[m], rate=m in RATES, bounds=RANGES[m])
-                rows.append({"planner": policy.name, "scenario": scenario.name, "metric": m, "mean": s.mean,
-                             "ci_low": s.low, "ci_high": s.high, "episodes": s.count})
-            episode_map = np.asarray(scenarios_lib.episode_levels(scenario, cfg.episodes))
-            episode_rows += [{"planner": policy.name, "scenario": scenario.name, "episode": e,
-                              "map": int(episode_map[e]), **{m: float(table[m][e]) for m in METRICS}}
-                             for e in range(cfg.episodes)]
-            runs.append((policy.name, start, rec))
-            bar(f"{policy.name} / {scenario.name}: success {np.mean(table['success']):.2f}")
-        occupied = np.asarray(params.pool.levels.occupied[0])
-        trajectory_figure(out, scenario, occupied, np.asarray(params.pool.levels.goal[0]), runs,
-                          env.config.robot.dt, env.config.map.resolution)
-    write_results(out, rows)
-    write_episodes(out, episode_rows)
-    settings = {**dataclasses.asdict(cfg), "straight_turn_rad": robot.STRAIGHT_TURN_RAD}
-    hashes = map_hashes(scenario_list)
-    if hashes:
-        settings[MAP_HASHES] = hashes
-    write_settings(out, settings)
-    (out / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list],
-                                             {s.name: s.description for s in scenario_list}))
-    bar_charts(out, rows, labels, [s.name for s in scenario_list])
+    with staged_output(out, replace=cfg.overwrite) as staging:
+        rows: list[dict] = []
+        episode_rows: list[dict] = []
+        labels = [p.name for p in loaded]
+        bar = _progress(cfg, len(loaded) * len(scenario_list))
+        for scenario in scenario_list:
+            runs = []
+            cells = scenarios_lib.map_cells(scenario)
+            # A classic planner is made for its environment's shape; a trained policy acts in any.
+            policies = [load_policy(n, functools.partial(env_for_agent, map_size=cells)) if n in CLASSIC else p
+                        for n, p in zip(names, loaded)]
+            for policy in policies:
+                env = env_for_agent(policy.agent, cells)
+                params = params_for(env, scenario)
+                start, rec = run_episodes(env, params, policy, scenario, cfg.episodes, cfg.max_steps,
+                                          cfg.clearance_reach)
+                shortest = shortest_paths(env, params, scenario, np.asarray(start))
+                table = episode_table(start, rec, shortest, env.config.robot.dt, cfg.max_collisions)
+                for m in METRICS:
+                    s = metrics_lib.summarize(table[m], rate=m in RATES, bounds=RANGES[m])
+                    rows.append({"planner": policy.name, "scenario": scenario.name, "metric": m, "mean": s.mean,
+                                 "ci_low": s.low, "ci_high": s.high, "episodes": s.count})
+                episode_map = np.asarray(scenarios_lib.episode_levels(scenario, cfg.episodes))
+                episode_rows += [{"planner": policy.name, "scenario": scenario.name, "episode": e,
+                                  "map": int(episode_map[e]), **{m: float(table[m][e]) for m in METRICS}}
+                                 for e in range(cfg.episodes)]
+                runs.append((policy.name, start, rec))
+                bar(f"{policy.name} / {scenario.name}: success {np.mean(table['success']):.2f}")
+            occupied = np.asarray(params.pool.levels.occupied[0])
+            trajectory_figure(staging, scenario, occupied, np.asarray(params.pool.levels.goal[0]), runs,
+                              env.config.robot.dt, env.config.map.resolution)
+        write_results(staging, rows)
+        write_episodes(staging, episode_rows)
+        settings = {**dataclasses.asdict(cfg), "straight_turn_rad": robot.STRAIGHT_TURN_RAD}
+        hashes = map_hashes(scenario_list)
+        if hashes:
+            settings[MAP_HASHES] = hashes
+        write_settings(staging, settings)
+        (staging / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list],
+                                                     {s.name: s.description for s in scenario_list}))
+        bar_charts(staging, rows, labels, [s.name for s in scenario_list])
     log(f"[evaluate] wrote {out / 'results.csv'}, episodes.csv, results.md, bars_*.png, trajectories_*.png")
     return rows
 

@@ -193,19 +193,39 @@ def test_merge_refuses_results_of_other_settings(cli_out, tmp_path, capsys):
     assert not (tmp_path / "merged" / evaluate.SETTINGS_FILE).exists()
 
 
-def test_same_seeds_give_identical_numbers(cli_out, tmp_path):
-    """One planner on one scenario again, alone: the same numbers as in the full run (each planner and
-    scenario is evaluated on its own, from the scenario's seeds)."""
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() if p.is_file() else b"<folder>" for p in folder.iterdir()}
+
+
+def test_same_seeds_give_identical_numbers_and_overwrite_replaces_every_file(cli_out, tmp_path, monkeypatch):
+    """One planner on one scenario again, alone, over a copy of the full run with overwrite=true: the same
+    numbers as in the full run (each planner and scenario is evaluated on its own, from the scenario's
+    seeds), and `out` holds this evaluation only (the other scenario's figure is gone, no staging folder
+    is left). An evaluation that fails at its last write leaves `out` as it was."""
     out, args = cli_out
     again = [a for a in args if not a.startswith(("out=", "planners=", "scenarios="))]
-    assert evaluate.main([*again, "planners=dwa", "scenarios=obs5", f"out={tmp_path}"]) == 0
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    assert evaluate.main([*again, "planners=dwa", "scenarios=obs5", f"out={copy}", "overwrite=true"]) == 0
 
     def subset(rows):
         return [r for r in rows if r["planner"] == "DWA" and r["scenario"] == "obs5"]
 
     for name in ("results.csv", "episodes.csv"):
         want = subset(_rows(out / name))
-        assert want and _rows(tmp_path / name) == want, name
+        assert want and _rows(copy / name) == want, name
+    assert (copy / "trajectories_obs5.png").exists() and (out / "trajectories_running.png").exists()
+    assert sorted(_files(copy)) == sorted(set(_files(out)) - {"trajectories_running.png"})
+
+    def full_disk(*_args, **_kwargs):
+        raise OSError("No space left on device")
+
+    before = _files(copy)
+    monkeypatch.setattr(evaluate, "bar_charts", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        evaluate.evaluate(evaluate.parse([*again, "planners=mppi", "scenarios=running", f"out={copy}",
+                                          "overwrite=true"]), log=lambda _msg: None)
+    assert _files(copy) == before
 
 
 def _room(folder: Path, resolution: float = 0.1, left: float = 0.0) -> Path:

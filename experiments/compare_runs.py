@@ -15,17 +15,19 @@ changed) is only clean if the runs are the same run until the setting takes effe
   them. A row's rates are over the episodes that ended in that update, so weighting by `episodes`
   gives the rate over every episode of those updates.
 
-Runs with several seeds (`num_seeds` > 1) are compared seed by seed. Bad input (a missing file, files
+Runs with several seeds (`num_seeds` > 1) are compared seed by seed. A last row cut short (a run killed
+while writing, or still training) is left out with a note. Bad input (a missing or empty file, files
 with different columns, a stage no run reached) exits with status 2 and a message.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 from typing import NamedTuple
+
+from holonav_jax.run_csv import read_whole_rows
 
 TIMING_COLUMNS = ("steps_per_s",)  # differ between identical runs: wall-clock only
 COLUMNS_SHOWN = 4  # differing columns named in the one-line description
@@ -60,18 +62,20 @@ class StageRates(NamedTuple):
     last_timeout: float
 
 
-def read_metrics(path: Path) -> tuple[list[str], list[dict]]:
-    """The columns and rows of a run folder's (or a file's) `metrics.csv`, as text."""
+def read_metrics(path: Path, warn=None) -> tuple[list[str], list[dict]]:
+    """The columns and rows of a run folder's (or a file's) `metrics.csv`, as text. Rows cut short (a run
+    killed while writing, or still training) are left out, with a note to `warn`."""
     path = path / "metrics.csv" if path.is_dir() else path
     if not path.is_file():
         raise InputError(f"{path}: no such file (pass a run folder or its metrics.csv)")
-    with path.open() as f:
-        reader = csv.DictReader(f)
-        rows = list(reader)
-        columns = list(reader.fieldnames or [])
+    columns, rows, cut_short = read_whole_rows(path)
     for needed in ("seed", "update", "env_steps", "stage", "episodes", "success_rate"):
         if needed not in columns:
             raise InputError(f"{path}: no `{needed}` column; is it a training run's metrics.csv?")
+    if not rows:
+        raise InputError(f"{path} has no rows yet")
+    if cut_short and warn:
+        warn(f"note: {path}: left out {cut_short} row(s) cut short (a run killed while writing, or still training)")
     return columns, rows
 
 
@@ -107,8 +111,12 @@ def agreement(columns_a: list[str], rows_a: list[dict], columns_b: list[str], ro
 
 
 def _weighted(rows: list[dict], column: str) -> float:
-    episodes = sum(float(r["episodes"]) for r in rows)
-    return sum(float(r[column]) * float(r["episodes"]) for r in rows) / episodes if episodes else float("nan")
+    """The rate over every episode of `rows` (an update that finished none logs NaN rates; it adds
+    nothing); NaN if none finished an episode."""
+    with_episodes = [r for r in rows if float(r["episodes"]) > 0]
+    episodes = sum(float(r["episodes"]) for r in with_episodes)
+    return (sum(float(r[column]) * float(r["episodes"]) for r in with_episodes) / episodes if episodes
+            else float("nan"))
 
 
 def stage_rates(name: str, rows: list[dict], stage: str, last: int) -> list[StageRates]:
@@ -165,7 +173,7 @@ def main(argv=None) -> int:
     try:
         if args.last < 1:
             raise InputError(f"--last must be at least 1, got {args.last}")
-        metrics = [read_metrics(p) for p in args.runs]
+        metrics = [read_metrics(p, warn=lambda msg: print(msg, file=sys.stderr)) for p in args.runs]
         if len(metrics) != 2 and not args.stage:
             raise InputError(f"pass two runs to compare (got {len(metrics)}), or --stage K to summarise any number")
         lines = []

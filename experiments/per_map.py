@@ -11,8 +11,9 @@ interval, the timeouts, the episodes with at least one collision, and the mean p
 over every episode (a failed episode drives on until the time runs out, so a long mean path with many
 timeouts means the robot wandered); then the planner's row over all maps.
 
-Evaluations written before 2026-12-18 have no `map` column: `--maps N` then assigns episode % N, the
-evaluation's own rule (`scenarios.episode_levels`). Bad input exits with status 2 and a message.
+Evaluations written before 2026-12-18 have no `map` column: a built-in scenario's episodes then get
+episode % its own number of maps, and those of a ROS map scenario episode % `--maps N`, the evaluation's
+own rule (`scenarios.episode_levels`). Bad input exits with status 2 and a message.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from holonav_jax.metrics import wilson_interval
+from holonav_jax.scenarios import SCENARIOS
 
 ALL_MAPS = "all"  # the map label of a planner's row over every map
 
@@ -63,11 +65,14 @@ def read_rows(paths: list[Path], maps: int | None) -> list[dict]:
                 origin[episode] = path
                 if row.get("map", "") != "":
                     row["map"] = int(row["map"])
+                elif row["scenario"] in SCENARIOS:  # a built-in scenario: its own number of maps
+                    row["map"] = int(row["episode"]) % SCENARIOS[row["scenario"]].num_maps
                 elif maps is not None:
                     row["map"] = int(row["episode"]) % maps
                 else:
-                    raise InputError(f"{path}: its episodes have no `map` column (an evaluation written before "
-                                     "2026-12-18): pass --maps N, the scenario's number of maps (4 for a ROS map)")
+                    raise InputError(f"{path}: the episodes of {row['scenario']} have no `map` column (an evaluation "
+                                     "written before 2026-12-18): pass --maps N, the scenario's number of maps "
+                                     "(4 for a ROS map)")
                 rows.append(row)
     return rows
 
@@ -118,12 +123,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("paths", nargs="+", type=Path, help="evaluation folders or their episodes.csv files")
     ap.add_argument("--scenario", action="append", help="scenario to show (repeatable; default: all)")
-    ap.add_argument("--maps", type=int, help="the scenario's number of maps, for files without a `map` column")
+    ap.add_argument("--maps", type=int, help="a ROS map scenario's number of maps, for files without a `map` column")
     args = ap.parse_args(argv)
     try:
         if args.maps is not None and args.maps < 1:
             raise InputError(f"--maps must be at least 1, got {args.maps}")
-        rows = per_map(read_rows(args.paths, args.maps), args.scenario)
+        episodes = read_rows(args.paths, args.maps)
+        if not episodes:
+            raise InputError(f"no episodes in {', '.join(map(str, args.paths))}")
+        rows = per_map(episodes, args.scenario)
     except InputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

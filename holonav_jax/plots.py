@@ -12,38 +12,68 @@ of every reward term per step over time, one panel per term) into `--out`. One c
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from holonav_jax.rewards import TERMS
+from holonav_jax.run_csv import read_whole_rows
 
 
-def read_run(run_dir: Path) -> dict[int, dict[str, np.ndarray]]:
-    """seed -> column -> values (float, NaN where empty) of a run's metrics.csv."""
+class RunFolderError(ValueError):
+    """A folder that cannot be plotted: raised with a message that names it."""
+
+
+def read_run(run_dir: Path, warn=None) -> dict[int, dict[str, np.ndarray]]:
+    """seed -> column -> values (float, NaN where empty) of a run's metrics.csv. Rows cut short (a run
+    killed while writing, or still training) are left out, with a note to `warn`."""
     path = Path(run_dir) / "metrics.csv"
     if not path.is_file():
-        raise FileNotFoundError(f"{run_dir} is not a run folder (no metrics.csv)")
+        raise RunFolderError(f"{run_dir} is not a run folder (no metrics.csv)")
+    read = read_whole_rows(path)
+    if read.cut_short and warn:
+        warn(f"note: {path}: left out {read.cut_short} row(s) cut short (a run killed while writing, or still "
+             "training)")
+    missing = [c for c in ("seed", "env_steps", "stage", "episodes", "success_rate") if c not in read.columns]
+    if missing:
+        raise RunFolderError(f"{path}: no {', '.join(missing)} column(s); is it a training run's metrics.csv?")
+    if not read.rows:
+        raise RunFolderError(f"{path} has no rows yet (nothing to plot)")
     by_seed: dict[int, dict[str, list[float]]] = {}
-    with path.open() as f:
-        for row in csv.DictReader(f):
-            cols = by_seed.setdefault(int(row["seed"]), {k: [] for k in row})
-            for k, v in row.items():
-                cols[k].append(float(v) if v not in ("", None) else np.nan)
+    for line, row in enumerate(read.rows, start=2):
+        cols = by_seed.setdefault(int(row["seed"]), {k: [] for k in row})
+        for k, v in row.items():
+            try:
+                cols[k].append(float(v) if v != "" else np.nan)
+            except ValueError:
+                raise RunFolderError(f"{path} line {line}: {k} is {v!r}, not a number") from None
     return {s: {k: np.asarray(v) for k, v in cols.items()} for s, cols in by_seed.items()}
 
 
 def read_agent(run_dir: Path) -> int:
-    """The agent number (paper Table I) a run folder was trained as, from its config.yaml."""
-    from holonav_jax import cli
-    from holonav_jax.train_config import TrainConfig
+    """The agent number (paper Table I) a run folder was trained as, from its config.yaml (the `agent`
+    key alone, so a folder written by another version of the trainer reads too)."""
+    import yaml
 
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
-        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
-    return cli.from_yaml(TrainConfig, path.read_text()).agent
+        raise RunFolderError(f"{run_dir} is not a run folder (no config.yaml)")
+    agent = (yaml.safe_load(path.read_text()) or {}).get("agent")
+    if not isinstance(agent, int):
+        raise RunFolderError(f"{path}: no agent number (agent: {agent!r})")
+    return agent
+
+
+def run_labels(run_dirs: list[str]) -> list[str]:
+    """A label per run folder for the legends and the summary: its name, or the path as given where two
+    folders share a name (runs/a1 and docs/runs/a1). A folder listed twice is an error."""
+    resolved = [Path(r).resolve() for r in run_dirs]
+    for i, path in enumerate(resolved):
+        if path in resolved[:i]:
+            raise RunFolderError(f"{run_dirs[i]} is listed twice")
+    names = [path.name for path in resolved]
+    return [name if names.count(name) == 1 else str(Path(given)) for name, given in zip(names, run_dirs)]
 
 
 def smoothed_success(cols: dict[str, np.ndarray], window: int) -> np.ndarray:
@@ -217,11 +247,16 @@ def main(argv=None) -> int:
     ap.add_argument("--color-by", choices=("run", "agent"), default="run",
                     help="one colour per run folder, or per agent (runs of one agent share it)")
     args = ap.parse_args(argv)
+    if args.smooth < 1:
+        print(f"error: --smooth: must be >= 1 update, got {args.smooth}", file=sys.stderr)
+        return 2
     try:
-        runs = {Path(r).name: read_run(Path(r)) for r in args.runs}
-        groups = {Path(r).name: (read_agent(Path(r)) if args.color_by == "agent" else Path(r).name)
-                  for r in args.runs}
-    except FileNotFoundError as err:
+        labels = run_labels(args.runs)
+        runs = {label: read_run(Path(r), warn=lambda msg: print(msg, file=sys.stderr))
+                for label, r in zip(labels, args.runs)}
+        groups = {label: (read_agent(Path(r)) if args.color_by == "agent" else label)
+                  for label, r in zip(labels, args.runs)}
+    except RunFolderError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     out = Path(args.out)

@@ -42,6 +42,7 @@ from typing import Any, Sequence
 from holonav_jax import cli
 from holonav_jax.cli import UsageError
 from holonav_jax.rewards import TERMS
+from holonav_jax.run_csv import read_whole_rows
 from holonav_jax.train_config import PRESETS, TrainConfig, validate
 
 RESUME_KEYS = ("total_steps", "progress", "resume")
@@ -189,9 +190,7 @@ class CsvLog:
     def __init__(self, path: Path, columns: Sequence[str], keep_until_update: int | None):
         self.path, self.columns = path, list(columns)
         if keep_until_update is not None and path.exists():
-            with path.open(newline="") as f:
-                rows = [r for r in csv.DictReader(f) if _complete(r, self.columns)
-                        and int(r["update"]) <= keep_until_update]
+            rows = [r for r in read_whole_rows(path).rows if int(r["update"]) <= keep_until_update]
             tmp = path.with_suffix(".tmp")
             with tmp.open("w", newline="") as f:
                 w = csv.DictWriter(f, self.columns)
@@ -207,13 +206,6 @@ class CsvLog:
         csv.DictWriter(text, self.columns).writerows(rows)
         with self.path.open("a", newline="") as f:  # one write: a kill leaves at most one partial row
             f.write(text.getvalue())
-
-
-def _complete(row: dict[str, Any], columns: Sequence[str]) -> bool:
-    """Whether a row read back holds every column and an integer update (not one cut short by a kill)."""
-    if None in row or any(row.get(c) is None for c in columns):
-        return False
-    return row["update"].isdigit()
 
 
 def _per_episode(episodes: float, total: float) -> float:

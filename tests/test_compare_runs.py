@@ -55,6 +55,12 @@ def test_stage_rates_weight_each_update_by_its_episodes(tmp_path):
     (s6,) = compare_runs.stage_rates("A", rows, "6", last=20)
     assert s6.updates == 3 and s6.last_updates == 3 and s6.success == pytest.approx((5 + 6 + 16) / 40)
     assert compare_runs.stage_rates("A", rows, "2", last=20) == []
+    # an update that finished no episode logs NaN rates; it adds nothing (docs/runs/a3_s2_v19, update 82)
+    empty = (0, 6, 600, 7, 0, float("nan"), float("nan"), float("nan"), 0.0, 1000.0)
+    _, with_empty = _read(_write(tmp_path / "e.csv", [*RUN_A, empty]))
+    (e7,) = compare_runs.stage_rates("A", with_empty, "7", last=2)
+    assert (e7.updates, e7.success, e7.collision) == (3, s7.success, s7.collision)
+    assert (e7.last_updates, e7.last_success) == (2, 0.5)
 
 
 def test_bad_input_exits_2_and_names_the_problem(tmp_path, capsys):
@@ -67,6 +73,14 @@ def test_bad_input_exits_2_and_names_the_problem(tmp_path, capsys):
     assert compare_runs.main([str(a), "--stage", "3"]) == 2
     assert "--stage 3: no run reached it" in capsys.readouterr().err
     assert compare_runs.main([str(a)]) == 2
+    assert compare_runs.main([str(_write(tmp_path / "h.csv", [])), str(a)]) == 2
+    assert "h.csv has no rows yet" in capsys.readouterr().err
+    cut = tmp_path / "cut.csv"  # a kill in the middle of update 5's row: left out, with a note
+    cut.write_text(a.read_text()[:-9])
+    assert compare_runs.main([str(cut), str(a)]) == 0
+    captured = capsys.readouterr()
+    assert "cut.csv: left out 1 row(s) cut short" in captured.err
+    assert "the shorter run's 4 rows agree with the longer's first 4 (of 5)" in captured.out
     assert compare_runs.main([str(a), "--stage", "7", "--last", "0"]) == 2
     assert compare_runs.main([str(a), str(a), "--stage", "7"]) == 0
     out = capsys.readouterr().out

@@ -46,6 +46,11 @@ def test_files_without_a_map_column_need_the_map_count(tmp_path, capsys):
     assert per_map.per_map(per_map.read_rows([old], 2)) == per_map.per_map(
         per_map.read_rows([_write(tmp_path / "new.csv", EPISODES[:6])], None))
     assert per_map.main([str(old)]) == 2 and "--maps" in capsys.readouterr().err
+    # a built-in scenario keeps its own single map whatever --maps says
+    builtin = _write(tmp_path / "builtin.csv", [("B", "obs5", e, 0, 1, 0, 0, 16.0) for e in range(3)],
+                     [c for c in COLUMNS if c != "map"])
+    assert [r.map for r in per_map.per_map(per_map.read_rows([builtin], 4))] == ["0", "all"]
+    assert [r.map for r in per_map.per_map(per_map.read_rows([builtin], None))] == ["0", "all"]
     assert per_map.main([str(old), "--maps", "0"]) == 2 and "--maps must be at least 1" in capsys.readouterr().err
 
 
@@ -54,6 +59,8 @@ def test_an_unknown_scenario_or_file_is_named(tmp_path, capsys):
     assert per_map.main([str(tmp_path), "--scenario", "running"]) == 2
     assert "--scenario running: not in the episodes (they hold obs5, office)" in capsys.readouterr().err
     assert per_map.main([str(tmp_path / "nothing")]) == 2 and "no such file" in capsys.readouterr().err
+    assert per_map.main([str(_write(tmp_path / "header.csv", []))]) == 2
+    assert "no episodes in" in capsys.readouterr().err
     assert per_map.main([str(path), "--scenario", "obs5"]) == 0
     out = capsys.readouterr().out
     assert "### obs5" in out and "office" not in out

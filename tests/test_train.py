@@ -278,6 +278,23 @@ def test_csv_log_drops_a_row_cut_short_by_a_kill(tmp_path):
         assert [(r["update"], r["loss"]) for r in csv.DictReader(path.open())] == [("1", "0.1"), ("2", "0.2")]
 
 
+def test_whole_rows_leave_out_rows_cut_short(tmp_path):
+    """A last line without its line break is cut short even with every column (its number may be cut);
+    so are rows with fewer or more fields, or an update that is not a whole number."""
+    from holonav_jax.run_csv import read_whole_rows
+
+    path = tmp_path / "metrics.csv"
+    for text, updates, cut in [("seed,update,loss\r\n0,1,0.1\r\n0,2,0.25\r\n", ["1", "2"], 0),
+                               ("seed,update,loss\r\n0,1,0.1\r\n0,2,0.2", ["1"], 1),
+                               ("seed,update,loss\r\n0,1,0.1\r\n0,2\r\n0,3,0.3,4\r\n", ["1"], 2),
+                               ("seed,update,loss\r\n0,1.5,0.1\r\n", [], 1),
+                               ("seed,update,loss\r\n", [], 0), ("seed,upd", [], 0), ("", [], 0)]:
+        path.write_bytes(text.encode())
+        got = read_whole_rows(path)
+        assert ([r["update"] for r in got.rows], got.cut_short) == (updates, cut), text
+        assert got.columns == (["seed", "update", "loss"] if "\n" in text else [])
+
+
 def test_csv_log_drops_the_rows_past_the_checkpoint_on_resume(tmp_path):
     path = tmp_path / "metrics.csv"
     log = train.CsvLog(path, ["seed", "update", "loss"], None)
@@ -756,6 +773,42 @@ def test_plots_draw_the_training_figures(cli_runs, two_devices, tmp_path):
     for name in ("training_success.png", "training_stage.png", "reward_terms.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert plots.main([str(tmp_path / "missing"), "--out", str(tmp_path)]) == 2
+
+
+def _metrics_folder(folder: Path, rows: int, agent: int = 1, config_extra: str = "") -> Path:
+    """A run folder with a hand-written config.yaml and `rows` rows of metrics.csv (update u: stage 1
+    before update 3, then 2; 10 episodes, success u / 10), written by the trainer's CsvLog."""
+    folder.mkdir(parents=True)
+    (folder / train.CONFIG_FILE).write_text(f"agent: {agent}\nseed: 0\n{config_extra}")
+    log = train.CsvLog(folder / train.METRICS_FILE, train.METRIC_COLUMNS, None)
+    log.append([{c: 0.0 for c in train.METRIC_COLUMNS} | {"seed": 0, "update": u, "env_steps": 100 * u,
+                                                        "stage": 1 if u < 3 else 2, "episodes": 10,
+                                                        "success_rate": u / 10} for u in range(1, rows + 1)])
+    return folder
+
+
+def test_plots_leave_out_a_row_cut_short_and_refuse_runs_they_cannot_draw(tmp_path, capsys):
+    """A run still training (its last row half written) is drawn without that row, with a note; a run
+    without rows, a folder listed twice and --smooth 0 exit 2 naming them; folders of one name get
+    their paths as labels; --color-by agent reads a config.yaml with keys this trainer does not know."""
+    from holonav_jax import plots
+    run = _metrics_folder(tmp_path / "a" / "run", 4, config_extra="a_key_of_another_version: 3\n")
+    with (run / train.METRICS_FILE).open("a") as f:
+        f.write("0,5,500,2,1")
+    other = _metrics_folder(tmp_path / "b" / "run", 2, agent=2)
+    out = tmp_path / "figures"
+    assert plots.main([str(run), str(other), "--out", str(out), "--summary", "--color-by", "agent"]) == 0
+    captured = capsys.readouterr()
+    assert f"{run / train.METRICS_FILE}: left out 1 row(s) cut short" in captured.err
+    assert f"| {run} | 0 | 0 | 200 | 400 | 0.25 |" in captured.out  # window 10: (1+2+3+4) / 40
+    assert f"| {other} | 0 | 0 | – | 200 | 0.15 |" in captured.out
+    assert (out / "training_success.png").read_bytes()[:4] == b"\x89PNG"
+    empty = _metrics_folder(tmp_path / "empty", 0)
+    for args, message in [([str(empty)], "metrics.csv has no rows yet"), ([str(run), str(run)], "listed twice"),
+                          ([str(run), "--smooth", "0"], "--smooth: must be >= 1")]:
+        assert plots.main([*args, "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err
+    assert plots.run_labels(["x/run", "y/other"]) == ["run", "other"]
 
 
 def test_smoothed_success_weights_updates_by_their_episodes():

@@ -110,6 +110,28 @@ def stage_switches(cols: dict[str, np.ndarray]) -> list[tuple[float, int]]:
 
 
 SEED_STYLES = ["-", "--", "-.", (0, (1, 1))]
+# The stage numbers above the success figure: two closer than this (a fraction of the x axis) go in
+# different rows, each row this much higher (a fraction of the axes' height), at most this many rows.
+SWITCH_LABEL_GAP = 0.025
+SWITCH_LABEL_ROW_HEIGHT = 0.045
+SWITCH_LABEL_ROWS = 4
+
+
+def label_rows(positions: list[float]) -> list[int]:
+    """A row (0 = lowest) for each label at `positions` (fractions of the axis), so that labels closer
+    than SWITCH_LABEL_GAP share no row: each label takes the lowest row whose last label is far enough
+    left of it (the top row when none is)."""
+    last_in_row: list[float] = []
+    rows = [0] * len(positions)
+    for i in sorted(range(len(positions)), key=lambda k: positions[k]):
+        row = next((r for r, x in enumerate(last_in_row) if positions[i] - x >= SWITCH_LABEL_GAP),
+                   len(last_in_row))
+        row = min(row, SWITCH_LABEL_ROWS - 1)
+        if row == len(last_in_row):
+            last_in_row.append(positions[i])
+        last_in_row[row] = positions[i]
+        rows[i] = row
+    return rows
 STAGE_LINE_SPREAD = 0.36  # total vertical spread of the stage lines (in stages), so equal stages stay visible
 
 
@@ -137,6 +159,7 @@ def plot_success(runs: dict[str, dict], out: Path, window: int, styles: dict | N
 
     styles = styles or line_styles(runs, {label: label for label in runs})
     fig, ax = plt.subplots(figsize=(9, 4.8))
+    switches = []  # (env steps, new stage, colour) of every run's switches
     for label, seeds in runs.items():
         for seed, cols in seeds.items():
             color, style = styles[(label, seed)]
@@ -145,12 +168,17 @@ def plot_success(runs: dict[str, dict], out: Path, window: int, styles: dict | N
             ax.plot(steps, smoothed_success(cols, window), color=color, ls=style, label=name, lw=1.4)
             for at, stage in stage_switches(cols):
                 ax.axvline(at, color=color, lw=0.6, ls=":", alpha=0.7)
-                ax.annotate(f"{stage}", (at, 1.01), color=color, fontsize=8, ha="center",
-                            xycoords=("data", "axes fraction"))
+                switches.append((at, stage, color))
+    x_max = max(float(cols["env_steps"][-1]) for seeds in runs.values() for cols in seeds.values())
+    rows = label_rows([at / x_max if x_max > 0 else 0.0 for at, _, _ in switches])
+    for (at, stage, color), row in zip(switches, rows):
+        ax.annotate(f"{stage}", (at, 1.01 + SWITCH_LABEL_ROW_HEIGHT * row), color=color, fontsize=8, ha="center",
+                    xycoords=("data", "axes fraction"))
     ax.set_xlabel("environment steps")
     ax.set_ylabel(f"success rate ({window}-update window)")
     ax.set_ylim(0, 1)
-    ax.set_title("Training success; dotted lines: curriculum stage switches (number = new stage)", fontsize=10, pad=14)
+    ax.set_title("Training success; dotted lines: curriculum stage switches (number = new stage)", fontsize=10,
+                 pad=14 + 11 * max(rows, default=0))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()

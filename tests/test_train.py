@@ -811,6 +811,17 @@ def test_plots_leave_out_a_row_cut_short_and_refuse_runs_they_cannot_draw(tmp_pa
     assert plots.run_labels(["x/run", "y/other"]) == ["run", "other"]
 
 
+def test_switch_labels_close_together_go_in_different_rows():
+    from holonav_jax import plots
+    gap = plots.SWITCH_LABEL_GAP
+    # 0.1 and 0.1 + gap / 2 collide; 0.1 + 1.5 gap does not collide with 0.1; the fourth close one takes the
+    # top row even though it collides there
+    got = plots.label_rows([0.5, 0.1, 0.1 + gap / 2, 0.1 + gap * 1.5, 0.1 + gap * 0.6, 0.1 + gap * 0.7,
+                            0.1 + gap * 0.8])
+    assert got == [0, 0, 1, 0, 2, 3, 3] and plots.SWITCH_LABEL_ROWS == 4
+    assert plots.label_rows([]) == [] and plots.label_rows([0.3, 0.3]) == [0, 1]
+
+
 def test_smoothed_success_weights_updates_by_their_episodes():
     from holonav_jax import plots
     cols = {"episodes": np.array([10.0, 30.0, 0.0]), "success_rate": np.array([1.0, 0.0, np.nan])}

@@ -1,7 +1,7 @@
 agent: 6
 seed: 1
 num_seeds: 1
-total_steps: 16000000
+total_steps: 20000000
 num_envs: 512
 updates_per_chunk: 8
 checkpoint_every: 5

@@ -1,0 +1,13 @@
+planners: runs/a6_s1_v19_20M,runs/a6_s1_v19_s7mixed_20M
+scenarios: all
+map_dynamic: 5
+map_goal_distance_min: 3.0
+map_goal_distance_max: 10.0
+episodes: 150
+max_steps: 600
+max_collisions: 0
+clearance_reach: 5.0
+out: docs/eval_20M_stage7_map_kind_agent6_seed1
+overwrite: false
+progress: log
+straight_turn_rad: 0.001

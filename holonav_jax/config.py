@@ -325,6 +325,10 @@ def _validate(cfg: EnvConfig) -> None:
         _fail("map.resolution", f"must be > 0, got {m.resolution}")
     if not 8 <= m.size <= 4096:
         _fail("map.size", f"must be in 8..4096 cells, got {m.size}")
+    # The env reads its pool's ray table through one flat int32 index (4 entries per cell per level).
+    if cfg.pool_size * m.size**2 * 4 >= 2**31:
+        _fail("pool_size", f"pool_size x map.size^2 x 4 must stay below 2^31 (the pool's flat int32 index), got "
+              f"{cfg.pool_size} x {m.size}^2 x 4; lower pool_size or map.size")
     for name in ("wall_jitter", "start_jitter", "cluster_margin"):
         if not 0 <= getattr(m, name) < 0.5:
             _fail(f"map.{name}", f"must be in [0, 0.5), got {getattr(m, name)}")

@@ -97,6 +97,14 @@ def _plan_alignment(plan: planner.PlanBuffer, index: jax.Array, pose: jax.Array,
     return (ahead[0] * jnp.cos(pose[2]) + ahead[1] * jnp.sin(pose[2])) / norm
 
 
+def _walled(grid: np.ndarray) -> np.ndarray:
+    """A copy of the occupancy `grid` with its outermost ring of cells occupied."""
+    grid = grid.copy()
+    grid[[0, -1], :] = True
+    grid[:, [0, -1]] = True
+    return grid
+
+
 def select_tree(pred: jax.Array, on_true, on_false):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
 
@@ -125,7 +133,8 @@ class NavEnv:
 
         `known` (bool[map.size, map.size], True = occupied, row 0 at y = 0) is what the global planner is
         given; `occupied` (default `known`) is what the laser sees, so obstacles in it but not in `known`
-        are unknown ones. `ros_map.fit` makes a ROS map_server map into such a grid.
+        are unknown ones. `ros_map.fit` makes a ROS map_server map into such a grid. The outermost ring of
+        cells counts as occupied in both (the world ends there: nothing senses or plans beyond the grid).
         """
         cfg = self.config
         size = (cfg.map.size, cfg.map.size)
@@ -136,6 +145,7 @@ class NavEnv:
                 raise ValueError(f"params_on_map: {name} has shape {grid.shape}, map.size needs {size}")
         if np.any(known & ~occupied):
             raise ValueError("params_on_map: every known obstacle must be occupied too (known ⊆ occupied)")
+        known, occupied = _walled(known), _walled(occupied)
         stage = cfg.stage if stage is None else stage
         if not 1 <= stage <= NUM_STAGES:
             raise ValueError(f"params_on_map: stage must be in 1..{NUM_STAGES}, got {stage}")
@@ -147,8 +157,9 @@ class NavEnv:
         if invalid:
             raise RuntimeError(f"params_on_map: for {invalid} of {cfg.pool_size} levels no free start at stage "
                                f"{stage}'s goal distances reached its goal on this map within "
-                               f"{cfg.map.max_generation_attempts} attempts (a map with too little room, or "
-                               "stages.goal_distance_min/max beyond it?)")
+                               f"{cfg.map.max_generation_attempts} attempts (a map with too little room, "
+                               "stages.goal_distance_min/max beyond it, or routes longer than plan.max_points "
+                               f"= {cfg.plan.max_points} cells?)")
         return self.params_with_pool(pool)._replace(stages=table)
 
     def params_with_pool(self, pool: LevelPool) -> EnvParams:

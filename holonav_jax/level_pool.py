@@ -35,7 +35,8 @@ class Level(NamedTuple):
     plan_length: jax.Array  # int32: valid points of `plan`
     plan_field: jax.Array  # f32[H, W]: the planner's cost-to-go on the inflated known map (re-planning)
     stage: jax.Array  # int32: curriculum stage 1..7 the level was made for
-    valid: jax.Array  # bool: start and goal joined within the generation attempts
+    # bool: start and goal joined, by a plan of at most plan.max_points points, within the generation attempts
+    valid: jax.Array
 
 
 class LevelPool(NamedTuple):
@@ -97,10 +98,12 @@ def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow, grids: maps.Gri
     field = planner.plan_field(grids.known, res, goal, radius)
     cells, plan_length = planner.trace(field, planner.cell_of(start[:2], res), res, cfg.plan.max_points)
     plan = planner.centre_of(cells, res)
+    # A route longer than plan.max_points is cut there (`trace`): such a level is drawn again.
+    ends_at_goal = field[cells[-1, 0], cells[-1, 1]] <= 0.0
     return Level(known=grids.known, occupied=grids.occupied, distance=distance, ray_table=table,
                  goal_geodesic=geodesic, start=start, goal=goal, start_scan=start_scan,
                  spawn_points=_cell_centre(spawn_r, spawn_c, res), plan=plan, plan_length=plan_length,
-                 plan_field=field, stage=jnp.int32(0), valid=jnp.any(start_ok) & (plan_length > 0))
+                 plan_field=field, stage=jnp.int32(0), valid=jnp.any(start_ok) & (plan_length > 0) & ends_at_goal)
 
 
 def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array,

@@ -19,6 +19,7 @@ ones); "running" obstacles walk at 0.6-1.0 m/s.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import jax
@@ -127,8 +128,12 @@ def eval_env_config(agent: int, episode_steps: int, base: EnvConfig | None = Non
     crowd = dataclasses.replace(base.crowd, max_dynamic=max(base.crowd.max_dynamic, MAX_DYNAMIC))
     num_spawn = max(base.map.num_spawn_points, crowd.max_dynamic)
     shape = dataclasses.replace(base.map, num_spawn_points=num_spawn, size=map_size or base.map.size)
+    # Routes grow with the map: a larger square keeps the base's plan points per cell of side (a level
+    # whose route would not fit is refused, not cut; level_pool).
+    points = max(base.plan.max_points, math.ceil(base.plan.max_points * shape.size / base.map.size))
+    plan = dataclasses.replace(base.plan, max_points=points)
     return dataclasses.replace(base, agent=agent, stage=1, episode_steps=episode_steps, pool_size=MAX_MAPS,
-                               crowd=crowd, map=shape).validate()
+                               crowd=crowd, map=shape, plan=plan).validate()
 
 
 def check(scenario: Scenario) -> None:

@@ -136,6 +136,41 @@ def test_params_on_map_checks_its_grids_before_building_anything():
         env.params_on_map(known, stage=9)
 
 
+def test_a_map_s_edge_is_a_wall_and_a_route_longer_than_the_plan_buffer_is_refused():
+    """`params_on_map` on a grid free up to its edge: the outermost cells become a wall (no robot drives
+    off the world, no beam leaves it unread), and a start-goal pair whose global plan would not fit in
+    `plan.max_points` points is drawn again instead of being cut; when no pair fits, a RuntimeError names
+    the setting. On a free 20 m square with 80 plan points, pairs 12-13 m apart need at least 85 points
+    (one per cell, diagonal steps included); pairs 3-5 m apart need at most 51."""
+    import dataclasses
+
+    import jax
+
+    import holonav_jax
+
+    env, _ = holonav_jax.make(agent=2, stage=7, pool_size=4, **{"plan.max_points": 80, "plan.num_waypoints": 10})
+    free = np.zeros((200, 200), bool)
+    stages = env.config.stages
+
+    def apart(low, high):
+        return dataclasses.replace(stages, goal_distance_min=(low,) * 7, goal_distance_max=(high,) * 7)
+
+    with pytest.raises(RuntimeError, match="plan.max_points = 80"):
+        env.params_on_map(free, stages=apart(12.0, 13.0))
+    levels = jax.device_get(env.params_on_map(free, stages=apart(3.0, 5.0)).pool.levels)
+    ring = np.ones((200, 200), bool)
+    ring[1:-1, 1:-1] = False
+    res = env.config.map.resolution
+    for i in range(4):
+        assert np.array_equal(levels.known[i], ring) and np.array_equal(levels.occupied[i], ring)
+        # the cell centre at x = 0.35 m is 0.25 m from the wall cell at the left edge (which ends at x = 0.1 m)
+        assert levels.distance[i][100, 3] == pytest.approx(0.25, abs=1e-5)
+        length = int(levels.plan_length[i])
+        assert 0 < length <= 80
+        last = np.floor(levels.plan[i][length - 1] / res).astype(int)
+        assert np.array_equal(last, np.floor(levels.goal[i][:2] / res).astype(int)), i  # (col, row) of the goal
+
+
 def _resample_oracle(m: ros_map.RosMap, resolution: float):
     """Cell by cell: the source cells a target cell overlaps by more than float rounding (float64 geometry)."""
     def overlapped(count, j):

@@ -30,6 +30,7 @@ from tests.conftest import tree_allclose, tree_equal
     ({"num_beams": 0}, "laser.num_beams"),
     ({"agent": 7}, "agent"),
     ({"no_such_setting": 1}, "no_such_setting"),
+    ({"map.size": 2900}, "pool_size"),  # 64 levels x 2900^2 cells x 4 ray-table entries overflow an int32 index
 ])
 def test_impossible_config_fails_at_make_naming_the_setting(overrides, setting):
     with pytest.raises(ValueError, match=setting.replace("[", r"\[").replace("]", r"\]")):
@@ -89,16 +90,82 @@ def test_step_observation_matches_the_oracle_laser(env7):
     np.testing.assert_allclose(obs[:360], want, atol=1e-3)
 
 
-def test_reward_terms_sum_to_reward_and_outcomes_are_flags(env7):
+def _expected_reward_terms(w, occupied, res, before, after, command, info):
+    """The paper's reward terms (Eq. 1-8) in numpy from the states around one step without a re-plan:
+    straight-line goal distances, the exact clearance to walls (cell boxes) and pedestrians (circles), the
+    closest plan point and the previous step's omega."""
+    goal = np.asarray(info["goal"], np.float64)
+    pose0, pose1 = np.asarray(before.pose, np.float64), np.asarray(after.pose, np.float64)
+    progress = np.hypot(*(goal - pose0[:2])) - np.hypot(*(goal - pose1[:2]))
+    crowd = jax.device_get(after.crowd)
+    gaps = np.hypot(*(crowd.position - pose1[:2]).T) - crowd.radius
+    nearest = min(oracles.point_clearance(occupied, res, pose1[0], pose1[1]),
+                  np.min(gaps[crowd.active], initial=np.inf))
+    points = np.asarray(after.plan.points[:int(after.plan.length)], np.float64)
+    to_plan = np.hypot(*(points - pose1[:2]).T)
+    index = int(np.argmin(to_plan))
+    ahead = points[min(index + int(w.follow_plan_heading_points), len(points) - 1)] - points[index]
+    alignment = (ahead @ [math.cos(pose1[2]), math.sin(pose1[2])]) / np.hypot(*ahead)
+    towards_plan = float(before.plan_distance) - to_plan[index]
+    return {
+        "goal": 0.0, "collision": 0.0,
+        "approach": (w.approach_closer if progress > 0 else w.approach_farther) * progress,
+        "safe_distance": w.safe_distance_penalty if nearest < w.safe_distance else 0.0,
+        "follow_plan": w.follow_plan * command[0] * alignment if to_plan[index] < w.follow_plan_distance else 0.0,
+        "approach_plan": w.approach_plan * towards_plan if towards_plan > 0 else 0.0,
+        "abrupt_turn": -w.abrupt_turn * abs(command[1] - float(before.velocity[1])) ** 4,
+        "time": -w.time_cost,
+    }, {"nearest": nearest, "plan_distance": to_plan[index], "progress": progress}
+
+
+def test_each_reward_term_follows_from_the_step(env7):
+    """Every reward term of a sequence of steps recomputed in numpy from the states around the step (not
+    from the env's own distances): the robot drives away from the goal, turns on the spot beside a
+    pedestrian 0.33 m from its centre (inside the 0.345 m safe distance, outside its 0.3 m radius), turns
+    back and drives to the goal; commands beyond the limits count as clipped."""
     env, params = env7
+    w, res = jax.device_get(params.reward), env.config.map.resolution
+    step = jitted.step_env(env)
     _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
-    action = jnp.array([0.6, 0.0])
-    _, _, reward, terminated, truncated, info = jitted.step(env)(jax.random.PRNGKey(1), state, action, params)
-    assert float(reward) == pytest.approx(sum(float(v) for v in info["reward_terms"].values()), abs=1e-5)
-    assert set(info["reward_terms"]) == set(rewards.TERMS)
+    lid = int(state.level_id)
+    occupied = np.asarray(params.pool.levels.occupied[lid])
+    goal = np.asarray(params.pool.levels.goal[lid], np.float64)
+    start = np.asarray(state.pose, np.float64)
+    assert oracles.point_clearance(occupied, res, start[0], start[1]) > 1.0  # room to drive about the start
+    to_goal = math.atan2(goal[1] - start[1], goal[0] - start[0])
+    nobody = state.crowd._replace(active=jnp.zeros_like(state.crowd.active),
+                                  velocity=jnp.zeros_like(state.crowd.velocity))
+    state = state._replace(pose=jnp.array([start[0], start[1], to_goal + math.pi], jnp.float32), crowd=nobody)
+    # (command, what to do to the state before the step)
+    plan = [((0.5, 0.0), None), ((0.6, 1.0), None), ((0.5, -0.5), None), ((0.0, 0.8), "pedestrian"),
+            ((0.0, -2.0), "face the goal"), ((1.5, 3.0), None), ((0.8, -0.4), None), ((0.9, 0.0), None)]
+    seen = {name: 0 for name in ("closer", "farther", "safe_distance", "approach_plan", "follow_plan")}
+    for t, (action, change) in enumerate(plan):
+        if change == "pedestrian":  # a standing pedestrian whose edge is 0.33 m from the robot's centre
+            r = float(state.crowd.radius[0])
+            spot = state.pose[:2] + jnp.array([0.0, 0.33 + r])
+            state = state._replace(crowd=nobody._replace(active=nobody.active.at[0].set(True),
+                                                         position=nobody.position.at[0].set(spot),
+                                                         target=nobody.target.at[0].set(spot)))
+        if change == "face the goal":
+            state = state._replace(pose=state.pose.at[2].set(to_goal), crowd=nobody)
+        _, after, _, terminated, _, info = step(jax.random.PRNGKey(t), state, jnp.array(action, jnp.float32), params)
+        assert not bool(terminated) and not bool(info["replanned"]), t
+        command = np.clip(action, [0.0, -2.0], [1.0, 2.0])
+        want, measured = _expected_reward_terms(w, occupied, res, state, after, command, {"goal": goal})
+        got = {name: float(value) for name, value in info["reward_terms"].items()}
+        assert set(got) == set(rewards.TERMS)
+        for name in rewards.TERMS:
+            assert got[name] == pytest.approx(want[name], abs=1e-5), (t, name, got, want)
+        assert float(after.plan_distance) == pytest.approx(measured["plan_distance"], abs=1e-5)
+        seen["closer" if measured["progress"] > 0 else "farther"] += 1
+        seen["safe_distance"] += want["safe_distance"] != 0.0
+        seen["approach_plan"] += want["approach_plan"] != 0.0
+        seen["follow_plan"] += want["follow_plan"] != 0.0
+        state = after
+    assert all(count > 0 for count in seen.values()), seen  # every case above happened at least once
     for flag in ("success", "collision", "timeout"):
         assert info[flag].dtype == jnp.bool_
-    assert info["final_observation"].shape == (362,)
 
 
 def test_collision_terminates_with_penalty(env7):
@@ -150,6 +217,10 @@ def test_reaching_the_goal_is_a_success(env7):
     _, _, reward, terminated, _, info = jitted.step(env)(jax.random.PRNGKey(1), state, jnp.zeros(2), params)
     assert bool(info["success"]) and bool(terminated)
     assert float(info["reward_terms"]["goal"]) == 45.0
+    # just outside the 0.3 m goal radius (measured from the robot's centre): not there yet
+    _, _, _, terminated, _, info = jitted.step(env)(jax.random.PRNGKey(1), state._replace(
+        pose=jnp.array([goal[0] - 0.31, goal[1], 0.0])), jnp.zeros(2), params)
+    assert not bool(info["success"]) and not bool(terminated) and float(info["reward_terms"]["goal"]) == 0.0
 
 
 def test_geodesic_approach_pays_for_progress_along_the_known_map():

@@ -78,6 +78,56 @@ def test_classic_planner_reaches_the_goal_on_empty_and_static_maps(name):
     assert np.all(static["min_clearance"] > 0.3)  # never touched anything (robot radius 0.3 m)
 
 
+def _constant(name: str, command) -> evaluate.Policy:
+    """A planner that sends the same (v, omega) every step, whatever it sees."""
+    import jax.numpy as jnp
+
+    return evaluate.Policy(name, 2, lambda env, params: None, lambda batch: jnp.zeros(batch),
+                           lambda ctx, state, obs, env_state, params: (jnp.asarray(command, jnp.float32), state))
+
+
+@pytest.mark.xdist_group("evaluation")
+def test_a_robot_that_never_reaches_the_goal_times_out_and_one_that_drives_into_walls_collides():
+    """The evaluator's outcome counting against planners whose outcome is known: standing still, every
+    episode runs its STEPS and times out (no success, no collision, SPL 0, no time to goal); driving
+    straight ahead at 1 m/s, every episode that does not reach the goal hits the border wall within the 10 m
+    map (the bumper refuses the move: the robot stays where it touched), counting as a failure. SPL's
+    reference is the straight start-goal line less the goal radius on these empty maps (8 episodes on 4
+    maps: each map's goal, not the episode's index)."""
+    episodes = 8
+    env = evaluate.env_for(2, STEPS)
+    params = scenarios.build_params(env, EMPTY)
+    goal_radius = float(params.robot.goal_radius)
+    for policy in (_constant("still", (0.0, 0.0)), _constant("ahead", (1.0, 0.0))):
+        start, rec = evaluate.run_episodes(env, params, policy, EMPTY, episodes, STEPS)
+        levels = np.asarray(scenarios.episode_levels(EMPTY, episodes))
+        goal = np.asarray(params.pool.levels.goal)[levels]
+        shortest = evaluate.shortest_paths(env, params, EMPTY, start)
+        np.testing.assert_allclose(shortest, np.linalg.norm(goal - start[:, :2], axis=1) - goal_radius, atol=1e-5)
+        table = evaluate.episode_table(start, rec, shortest, env.config.robot.dt, 0)
+        reached = rec.reached.any(axis=0)
+        if policy.name == "still":
+            np.testing.assert_array_equal(rec.position, np.broadcast_to(start[:, :2], rec.position.shape))
+            assert rec.valid.all() and not reached.any() and not rec.collided.any()
+            np.testing.assert_array_equal(table["success"], 0.0)
+            np.testing.assert_array_equal(table["timeout"], 1.0)
+            np.testing.assert_array_equal(table["collisions"], 0.0)
+            np.testing.assert_array_equal(table["spl"], 0.0)
+            assert np.isnan(table["time_to_goal"]).all()
+            continue
+        assert (reached | rec.collided.any(axis=0)).all()
+        for e in np.flatnonzero(~reached):
+            first = int(np.argmax(rec.collided[:, e]))
+            np.testing.assert_allclose(rec.position[first:, e], np.broadcast_to(rec.position[first, e],
+                                                                                 rec.position[first:, e].shape))
+            wall = min(rec.position[first, e].min(), 10.0 - rec.position[first, e].max())  # 10 m square
+            # clear of the 0.1 m border cells by the 0.3 m radius, and within a step (0.1 m) of touching them
+            assert 0.4 - 1e-4 <= wall < 0.5 + 1e-4, (e, rec.position[first, e])
+        assert (table["success"] == (reached & ~rec.collided.any(axis=0))).all()
+        assert (table["timeout"] == ~reached).all()
+        assert (table["collisions"][~reached] >= 1).all()
+
+
 @pytest.mark.xdist_group("evaluation")
 def test_recorded_clearance_is_exact_among_pedestrians():
     """With a crowd, at every step without a collision: the nearest of the static obstacles and the

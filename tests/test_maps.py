@@ -74,6 +74,31 @@ def test_every_level_is_valid_and_connected(pools):
             assert row.goal_distance_min[stage - 1] - 0.1 <= straight <= row.goal_distance_max[stage - 1] + 0.1
 
 
+def test_the_global_planner_knows_only_the_known_obstacles(pools):
+    """Stages 3 and 7 (known and unknown static obstacles): each level's cost-to-go field is the numpy
+    Dijkstra field of the inflated *known* map, its plan keeps clear of every known obstacle, and some
+    plans run through the inflation of obstacles only the laser sees (what the holistic training is about:
+    the local planner must find its way round what the global planner did not know)."""
+    cfg, by_stage = pools
+    res, radius = cfg.map.resolution, cfg.robot.radius
+    through_unknown = 0
+    for stage in (3, 7):
+        levels = by_stage[stage]
+        assert (levels.occupied & ~levels.known).any(axis=(1, 2)).all(), f"stage {stage}: no unknown obstacle"
+        for i in range(len(levels.valid)):
+            known_free = oracles_traversable(levels.known[i], res, radius)
+            goal_rc = (int(levels.goal[i, 1] / res), int(levels.goal[i, 0] / res))
+            field = oracles.dijkstra(known_free, goal_rc, res)
+            np.testing.assert_array_equal(np.isfinite(levels.plan_field[i]), np.isfinite(field))
+            finite = np.isfinite(field)
+            np.testing.assert_allclose(levels.plan_field[i][finite], field[finite], rtol=1e-5, atol=1e-5)
+            cells = np.floor(levels.plan[i, :levels.plan_length[i]] / res).astype(int)[:, ::-1]  # (row, col)
+            assert known_free[cells[:, 0], cells[:, 1]].all(), f"stage {stage} level {i}"
+            occupied_free = oracles_traversable(levels.occupied[i], res, radius)
+            through_unknown += not occupied_free[cells[:, 0], cells[:, 1]].all()
+    assert through_unknown > 0
+
+
 def oracles_traversable(occupied, res, radius):
     # The distance transform itself is checked against brute force above (brute force on 200x200 is slow).
     dist = np.asarray(maps.distance_transform(jnp.asarray(occupied), res))

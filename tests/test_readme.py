@@ -66,3 +66,24 @@ def test_every_named_repository_path_exists():
     assert len(concrete) > 50
     missing = sorted(p for p in concrete if not (ROOT / p).exists())
     assert missing == sorted(NAMED_AS_MISSING)
+
+
+def test_the_ppo_defaults_the_readme_states_are_the_configs():
+    """The "What runs" paragraph's numbers, written from `PPOConfig()`: a changed default without the
+    README changed with it (or the other way round) fails here."""
+    from holonav_jax.train_config import PPOConfig, TrainConfig
+
+    def short(x: float) -> str:  # 3e-4 as the README writes it
+        return f"{x:.0e}".replace("e-0", "e-")
+
+    p = PPOConfig()
+    text = " ".join(README.split())  # the paragraph is wrapped
+    samples = TrainConfig().num_envs // p.num_minibatches * p.rollout_steps
+    for phrase in (f"T = {p.rollout_steps} steps", f"GAE (γ {p.gamma}, λ {p.gae_lambda})",
+                   f"{p.epochs} epochs x {p.num_minibatches} minibatches",
+                   f"({TrainConfig().num_envs // p.num_minibatches} whole arena sequences, {samples:,} samples each)",
+                   f"clipped objective ({p.clip_epsilon})", f"value ({p.value_coef}, on", f"entropy ({p.entropy_coef})",
+                   f"global-norm clipping ({p.max_grad_norm})",
+                   f"Adam ({short(p.learning_rate)}, ε {short(p.adam_eps)}",
+                   f"`ppo.reward_scale` {p.reward_scale}", f"{p.epochs * p.num_minibatches} gradient steps per update"):
+        assert phrase in text, phrase

@@ -207,6 +207,40 @@ def test_the_pool_refreshes_round_robin_and_never_under_a_running_episode(tiny_p
     np.testing.assert_array_equal(np.asarray(new.rollout.env_state.level_id)[running], first[running])
 
 
+def test_metric_and_stage_rows_put_each_count_in_its_column():
+    """A hand-made chunk of metrics (two seeds x two updates, [S, K] arrays as the trainer returns them)
+    gives the rows of metrics.csv and stage_history.csv worked out by hand: rates per finished episode
+    (NaN without one), reward terms and re-plans per environment step (N x T per update), the update
+    counted on from the chunk's first and the seed from the config's."""
+    from holonav_jax.rewards import TERMS
+
+    cfg = dataclasses.replace(TrainConfig(), seed=3, num_envs=8, ppo=PPOConfig(rollout_steps=4))  # 32 steps per update
+    losses = ("loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
+    metrics = {
+        "episodes": [[10, 0], [4, 5]], "successes": [[7, 0], [1, 5]], "collisions": [[2, 0], [2, 0]],
+        "timeouts": [[1, 0], [1, 0]], "return_sum": [[30.0, 0.0], [-8.0, 10.0]],
+        "length_sum": [[400, 0], [100, 50]], "replans": [[16, 0], [8, 4]],
+        "stage": [[1, 1], [2, 2]], "next_stage": [[1, 2], [2, 2]],
+        **{f"reward_{t}": [[64.0 * (i + 1), 0.0], [-32.0, 16.0]] for i, t in enumerate(TERMS)},
+        **{name: [[0.5 + i, 0.0], [0.0, 0.0]] for i, name in enumerate(losses)},
+    }
+    metrics = {name: np.asarray(value, np.float32) for name, value in metrics.items()}
+    rows = train.metric_rows(cfg, metrics, first_update=40, steps_per_s=123.0)
+    assert [(r["seed"], r["update"], r["env_steps"], r["stage"], r["episodes"]) for r in rows] == [
+        (3, 41, 41 * 32, 1, 10), (3, 42, 42 * 32, 1, 0), (4, 41, 41 * 32, 2, 4), (4, 42, 42 * 32, 2, 5)]
+    first = rows[0]
+    assert (first["success_rate"], first["collision_rate"], first["timeout_rate"]) == pytest.approx((0.7, 0.2, 0.1))
+    assert (first["mean_return"], first["mean_length"], first["replans_per_step"]) == pytest.approx((3.0, 40.0, 0.5))
+    assert [first[f"reward_{t}"] for t in TERMS] == pytest.approx([2.0 * (i + 1) for i in range(len(TERMS))])
+    assert [first[name] for name in losses] == pytest.approx([0.5 + i for i in range(len(losses))])
+    assert first["steps_per_s"] == 123.0
+    assert all(np.isnan(rows[1][f"{kind}_rate"]) for kind in ("success", "collision", "timeout"))
+    third = rows[2]
+    assert (third["success_rate"], third["mean_return"], third["reward_goal"]) == pytest.approx((0.25, -2.0, -1.0))
+    assert train.stage_rows(cfg, metrics, first_update=40) == [
+        {"seed": 3, "update": 42, "env_steps": 42 * 32, "from_stage": 1, "to_stage": 2}]
+
+
 def test_step_back_threshold_is_checked_only_when_step_back_is_on():
     lenient = ["curriculum.advance_success=0.5"]  # below the default step_back_success (0.6), which is unused
     validate(cli.parse(TrainConfig, lenient).with_env_resolved())
@@ -596,6 +630,45 @@ def test_evaluation_loads_one_seeds_policy_from_the_latest_checkpoint(cli_runs, 
     assert int(np.asarray(state.update)[1]) == UPDATES
     assert tree_equal(policy.prepare(None, None), _seed(state.params, 1))
     assert not tree_equal(policy.prepare(None, None), _seed(state.params, 0))
+
+
+def test_an_evaluated_agent_drives_as_its_network_says(cli_runs):
+    """`evaluate.run_episodes` with a trained run's policy moves the robot as a hand-written replay does:
+    the network's mean action mapped onto the action space [0, 1] m/s x [-2, 2] rad/s, the LSTM carry
+    threaded from step to step and zeroed only before the first (the episode start)."""
+    from holonav_jax import evaluate, networks, scenarios
+
+    root, steps = cli_runs
+    assert steps["end"]["status"] == 0, steps["end"]["err"][-3000:]
+    run = root / "straight"
+    policy = evaluate.load_policy(f"{run}@1", lambda agent: evaluate.env_for(agent, 64))
+    cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    network = trainer.make_program(validate(cfg, jax.device_count())).network
+    weights = policy.prepare(None, None)
+    env = evaluate.env_for(1, 64)
+    empty = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
+                               goal_distance_min=5.0, goal_distance_max=7.0, num_maps=2, seed=1)
+    params = scenarios.build_params(env, empty)
+    episodes, horizon = 2, 6
+    start, rec = evaluate.run_episodes(env, params, policy, empty, episodes, horizon)
+    assert not rec.reached.any()  # 6 steps of <= 0.1 m, 5 m from the goal: no episode ends (a refused move does not)
+
+    keys = scenarios.episode_keys(empty, episodes)
+    levels = scenarios.episode_levels(empty, episodes)
+    obs, state = jax.vmap(env.reset_on_level, in_axes=(0, None, 0))(keys, params, levels)
+    step = jax.jit(jax.vmap(env.step_env, in_axes=(0, 0, 0, None)))
+    apply = jax.jit(network.apply)
+    carry, first = networks.initial_carry(cfg.network, (episodes,)), jnp.ones(episodes, bool)
+    low, high = jnp.array([0.0, -2.0]), jnp.array([1.0, 2.0])
+    np.testing.assert_allclose(start, state.pose)
+    for t in range(horizon):
+        carry, mean, _, _ = apply(weights, carry, obs, first)
+        command = low + (mean + 1.0) / 2.0 * (high - low)
+        obs, state, *_ = step(jax.vmap(lambda k: jax.random.fold_in(k, t))(keys), state, command, params)
+        first = jnp.zeros(episodes, bool)
+        np.testing.assert_allclose(rec.position[t], state.pose[:, :2], atol=1e-5, err_msg=f"step {t}")
+        np.testing.assert_allclose(rec.speed[t], state.velocity[:, 0], atol=1e-5)  # 0 where the bumper refused
+    assert np.ptp(rec.position[:, 0]) > 0.05 or np.ptp(rec.position[:, 1]) > 0.05  # it did drive
 
 
 def test_existing_run_folder_is_not_overwritten(cli_runs, capsys):

@@ -129,6 +129,36 @@ def test_a_robot_that_never_reaches_the_goal_times_out_and_one_that_drives_into_
 
 
 @pytest.mark.xdist_group("evaluation")
+@pytest.mark.parametrize("name", ["dwa", "mppi", "teb"])
+def test_a_classic_planner_sees_the_known_map_and_the_scan_but_not_the_world(name):
+    """A classic planner's action is a function of what a robot has (the scan, its pose, the known map
+    and the global plan), not of the true occupancy grid or the pedestrians' positions: in the traced
+    program of one `act`, the grid of every obstacle and the crowd's positions feed no operation, while
+    the scan and the known map's distance field do."""
+    import jax.numpy as jnp
+
+    policy = evaluate.load_policy(name, lambda agent: evaluate.env_for(agent, STEPS))
+    env = evaluate.env_for(policy.agent, STEPS)
+    params = scenarios.build_params(env, CROWD)
+    obs, state = env.reset_on_level(jax.random.PRNGKey(0), params, jnp.int32(1))
+    planner_state = jax.tree_util.tree_map(lambda x: x[0], policy.init(1))
+    ctx = policy.prepare(env, params)
+
+    def act(occupied, crowd_position, scan, known_distance):
+        world = params._replace(pool=params.pool._replace(levels=params.pool.levels._replace(occupied=occupied)))
+        seen = state._replace(crowd=state.crowd._replace(position=crowd_position))
+        action, _ = policy.act(ctx._replace(known_distance=known_distance), planner_state,
+                               obs.at[:scan.shape[0]].set(scan), seen, world)
+        return action
+
+    jaxpr = jax.make_jaxpr(act)(params.pool.levels.occupied, state.crowd.position, obs[:360], ctx.known_distance).jaxpr
+    used = {id(v) for eqn in jaxpr.eqns for v in eqn.invars} | {id(v) for v in jaxpr.outvars}
+    occupied, crowd, scan, known = (id(v) in used for v in jaxpr.invars)
+    assert not occupied and not crowd
+    assert scan and known
+
+
+@pytest.mark.xdist_group("evaluation")
 def test_recorded_clearance_is_exact_among_pedestrians():
     """With a crowd, at every step without a collision: the nearest of the static obstacles and the
     pedestrians, also beyond the environment's 0.4 m (DWA's rollout of the test above)."""

@@ -66,6 +66,42 @@ def test_plan_length_feature_for_agents_three_and_five():
         total = np.sum(np.hypot(*np.diff(path[:n], axis=0).T))
         # At the start the closest plan point is the first one: the whole plan remains.
         assert float(obs[index]) == pytest.approx(total, rel=1e-4)
+    _plan_length_along_the_plan_and_while_a_re_plan_is_traced(env, params, state)  # agent 5's
+
+
+def _arc(points: np.ndarray) -> float:
+    return float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
+
+
+def _plan_length_along_the_plan_and_while_a_re_plan_is_traced(env, params, state):
+    """The plan-length feature as the robot moves: from the plan point closest to it (numpy, over the
+    whole plan) to the end; right after a forced re-plan, while its trace is unfinished, the traced part
+    plus the planner's cost-to-go from the last traced cell; when traced, the new plan's whole length."""
+    from tests.test_replanning import _detour_pose
+
+    index = observations.layout(env.config.agent, env.config.laser.num_beams, env.config.plan.num_waypoints)
+    index = index["plan_length"].start
+    res = env.config.map.resolution
+    step = jitted.step_env(env)
+    lid = int(state.level_id)
+    levels = jax.device_get(params.pool.levels)
+    plan = levels.plan[lid][:int(levels.plan_length[lid])]
+    nobody = state.crowd._replace(active=jnp.zeros_like(state.crowd.active))
+    for k in range(3, min(len(plan) - 1, 40), 4):  # along the plan, 0.04 m beside it
+        pose = jnp.array([plan[k, 0] + 0.03, plan[k, 1] - 0.03, 0.0], jnp.float32)
+        obs, state, *_ = step(jax.random.PRNGKey(k), state._replace(pose=pose, crowd=nobody), jnp.zeros(2), params)
+        closest = int(np.argmin(np.hypot(*(plan - np.asarray(pose[:2])).T)))
+        assert float(obs[index]) == pytest.approx(_arc(plan[closest:]), abs=1e-4), k
+    pose, _ = _detour_pose(params, lid, 1.5)
+    obs, state, _, _, _, info = step(jax.random.PRNGKey(99), state._replace(pose=jnp.asarray(pose)), jnp.zeros(2),
+                                     params)
+    assert bool(info["replanned"]) and bool(state.plan.tracing)
+    traced = np.asarray(state.plan.points[:int(state.plan.length)])
+    last = np.floor(traced[-1] / res).astype(int)
+    assert float(obs[index]) == pytest.approx(_arc(traced) + levels.plan_field[lid][last[1], last[0]], abs=1e-4)
+    while bool(state.plan.tracing):
+        obs, state, *_ = step(jax.random.PRNGKey(100), state, jnp.zeros(2), params)
+    assert float(obs[index]) == pytest.approx(_arc(np.asarray(state.plan.points[:int(state.plan.length)])), abs=1e-4)
 
 
 @pytest.mark.parametrize("overrides, setting", [

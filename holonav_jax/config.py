@@ -262,6 +262,12 @@ def _validate(cfg: EnvConfig) -> None:
         _fail("plan.search_window", f"must be in 1..plan.max_points ({pl.max_points}), got {pl.search_window}")
     if not 0 <= pl.search_behind < pl.search_window:
         _fail("plan.search_behind", f"must be in 0..plan.search_window - 1, got {pl.search_behind}")
+    # The closest plan point is searched among the points up to search_window - search_behind ahead of the
+    # last one (one per cell): a robot passing more in one step would re-plan for nothing.
+    ahead = pl.search_window - pl.search_behind
+    if m.resolution > 0 and r.v_max * r.dt / m.resolution + 1 >= ahead:
+        _fail("plan.search_window", f"robot.v_max x robot.dt ({r.v_max * r.dt:g} m) passes more plan points per step "
+              f"than the search looks ahead (plan.search_window - plan.search_behind = {ahead})")
     if pl.subgoal_lookahead < 0:
         _fail("plan.subgoal_lookahead", f"must be >= 0, got {pl.subgoal_lookahead}")
     if not pl.replan_distance > 0:

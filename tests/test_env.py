@@ -31,6 +31,7 @@ from tests.conftest import tree_allclose, tree_equal
     ({"agent": 7}, "agent"),
     ({"no_such_setting": 1}, "no_such_setting"),
     ({"map.size": 2900}, "pool_size"),  # 64 levels x 2900^2 cells x 4 ray-table entries overflow an int32 index
+    ({"robot.v_max": 50.0}, "plan.search_window"),  # 5 m a step: past the 48 plan points the search looks ahead
 ])
 def test_impossible_config_fails_at_make_naming_the_setting(overrides, setting):
     with pytest.raises(ValueError, match=setting.replace("[", r"\[").replace("]", r"\]")):

@@ -285,3 +285,15 @@ def test_the_office_map_of_the_experiments_is_one_room_for_the_robot(tmp_path):
                 seen[nr, nc] = True
                 queue.append((nr, nc))
     assert free.sum() > 0.7 * grid.size and np.array_equal(seen, free)
+
+
+def test_fit_counts_unknown_cells_as_occupied_unless_told_otherwise():
+    occupied = np.zeros((4, 6), bool)
+    occupied[0, 0] = True
+    unknown = np.zeros((4, 6), bool)
+    unknown[2, 3:5] = True
+    m = ros_map.RosMap(occupied=occupied, unknown=unknown, resolution=0.1, origin=(0.0, 0.0, 0.0))
+    strict, lenient = ros_map.fit(m, 10, 0.1), ros_map.fit(m, 10, 0.1, unknown_is_occupied=False)
+    np.testing.assert_array_equal(strict[:4, :6], occupied | unknown)
+    np.testing.assert_array_equal(lenient[:4, :6], occupied)
+    assert strict[4:].all() and strict[:, 6:].all() and lenient[4:].all() and lenient[:, 6:].all()

@@ -51,19 +51,28 @@ def test_no_slipping_between_cells_that_meet_at_a_corner():
 @pytest.mark.parametrize("seed", range(4))
 def test_random_maps_lie_between_the_wavefront_bounds(seed):
     """Any path's 8-connected length is at most 1.0824 (= 1 / cos 22.5 deg) times its Euclidean length
-    (plus a cell of discretisation), and the wavefront is an upper bound of the shortest path."""
+    (plus a cell of discretisation), and the wavefront is an upper bound of the shortest path. The start
+    is the cell whose wavefront most exceeds 1.0824 x the straight line (obstacles in the way), so a path
+    through them, or the straight line, breaks the second bound; one start on each map is unreachable."""
     rng = np.random.default_rng(seed)
     free = np.ones((60, 60), bool)
     for _ in range(12):
         r, c = rng.integers(0, 55, 2)
         free[r:r + rng.integers(1, 8), c:c + rng.integers(1, 8)] = False
     cells = np.argwhere(free)
-    start_rc, goal_rc = (tuple(cells[i]) for i in rng.choice(len(cells), 2, replace=False))
-    wavefront = _wavefront(free, start_rc, goal_rc)
-    if not math.isfinite(wavefront):
-        with pytest.raises(ValueError, match="cannot be reached"):
-            shortest_path.any_angle_length(free, _centre(start_rc), _centre(goal_rc), RES)
-        return
+    goal_rc = tuple(cells[rng.integers(len(cells))])
+    field = np.asarray(planner.cost_to_go(free, np.array(goal_rc), RES))
+    rows, cols = np.indices(free.shape)
+    straight = RES * np.hypot(rows - goal_rc[0], cols - goal_rc[1])
+    excess = np.where(np.isfinite(field), field - 1.0824 * straight, -np.inf)
+    start_rc = np.unravel_index(np.argmax(excess), free.shape)
+    assert excess[start_rc] > 2 * RES  # obstacles in the way: the straight line would break the bound below
+    blocked = free.copy()
+    blocked[max(start_rc[0] - 1, 0):start_rc[0] + 2, max(start_rc[1] - 1, 0):start_rc[1] + 2] = False
+    blocked[start_rc] = True  # walled in: unreachable
+    with pytest.raises(ValueError, match="cannot be reached"):
+        shortest_path.any_angle_length(blocked, _centre(start_rc), _centre(goal_rc), RES)
+    wavefront = float(field[start_rc])
     length = shortest_path.any_angle_length(free, _centre(start_rc), _centre(goal_rc), RES)
     assert length <= wavefront + 1e-6
     assert wavefront <= 1.0824 * length + 2 * RES

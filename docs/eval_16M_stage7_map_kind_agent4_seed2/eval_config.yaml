@@ -1,0 +1,13 @@
+planners: runs/a4_s2_v19_16M,runs/a4_s2_v19_s7mixed
+scenarios: all
+map_dynamic: 5
+map_goal_distance_min: 3.0
+map_goal_distance_max: 10.0
+episodes: 150
+max_steps: 600
+max_collisions: 0
+clearance_reach: 5.0
+out: docs/eval_16M_stage7_map_kind_agent4_seed2
+overwrite: false
+progress: auto
+straight_turn_rad: 0.001

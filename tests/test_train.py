@@ -241,6 +241,43 @@ def test_metric_and_stage_rows_put_each_count_in_its_column():
         {"seed": 3, "update": 42, "env_steps": 42 * 32, "from_stage": 1, "to_stage": 2}]
 
 
+def test_an_update_hands_gae_its_own_discounts_and_replays_from_the_rollout_s_first_carry(tiny_program,
+                                                                                         monkeypatch):
+    """Traced, not compiled (`jax.eval_shape` of a one-device shard_map): `trainer.update` gives
+    GAE the state's discount and lambda (set to 0.9 and 0.5, so a swap shows) and replays the PPO epochs
+    from the LSTM carry the rollout started with (the state's), not the one it ended with."""
+    prog, state, _, _ = tiny_program
+    one = jax.tree_util.tree_map(jnp.asarray, _seed(state, 0))
+    ts = one._replace(hyper=one.hyper._replace(ppo=one.hyper.ppo._replace(gamma=jnp.float32(0.9),
+                                                                          gae_lambda=jnp.float32(0.5))))
+    seen = {}
+    gae, update_epochs = ppo.gae, ppo.update_epochs
+
+    def recording_gae(rewards, values, dones, last_value, gamma, lam):
+        seen["gamma"], seen["lambda"] = gamma, lam
+        return gae(rewards, values, dones, last_value, gamma, lam)
+
+    def recording_epochs(network, optimizer, params, opt_state, initial_carry, *args, **kwargs):
+        seen["carry"] = initial_carry
+        return update_epochs(network, optimizer, params, opt_state, initial_carry, *args, **kwargs)
+
+    monkeypatch.setattr(ppo, "gae", recording_gae)
+    monkeypatch.setattr(ppo, "update_epochs", recording_epochs)
+    from jax.sharding import Mesh, PartitionSpec
+
+    def traced(_):
+        rollout = ppo._per_device(ts.rollout, trainer.ENV_AXIS)  # per-device data, as make_chunk's shard_map has it
+        seen["rollout carry"] = rollout.carry
+        trainer.update(prog, ts._replace(rollout=rollout))
+        return jnp.zeros(())
+
+    one_device = Mesh(np.asarray(jax.devices()[:1]), (trainer.ENV_AXIS,))
+    jax.eval_shape(jax.shard_map(traced, mesh=one_device, in_specs=PartitionSpec(), out_specs=PartitionSpec()),
+                   jnp.zeros(()))
+    assert (float(seen["gamma"]), float(seen["lambda"])) == pytest.approx((0.9, 0.5))
+    assert seen["carry"] is seen["rollout carry"]
+
+
 def test_step_back_threshold_is_checked_only_when_step_back_is_on():
     lenient = ["curriculum.advance_success=0.5"]  # below the default step_back_success (0.6), which is unused
     validate(cli.parse(TrainConfig, lenient).with_env_resolved())

@@ -148,6 +148,19 @@ def test_layers_and_map_kinds(pools):
     assert mixed[:, :, :60].mean() > mixed[:, :, 90:].mean()
 
 
+def test_the_obstacle_sampler_places_as_many_obstacles_as_asked_no_larger_than_the_range():
+    """`count` of the `max_static` slots hold an obstacle, the rest nothing; each is a circle of radius, or
+    a box of half-sides, at most obstacle_radius_max (0.6 m): no more cells than a 1.2 m square's. (An
+    obstacle may lie partly beyond the map's edge, so no lower bound but one cell.)"""
+    cfg = EnvConfig().map
+    most = (2 * cfg.obstacle_radius_max / cfg.resolution + 1) ** 2
+    for count, seed in ((0, 0), (5, 1), (cfg.max_static, 2)):
+        slots = np.asarray(maps._static_obstacles(jax.random.PRNGKey(seed), cfg, jnp.float32(20.0), jnp.int32(count)))
+        cells = slots.reshape(cfg.max_static, -1).sum(axis=1)
+        assert (cells[count:] == 0).all() and (cells[:count] > 0).all(), (count, cells)
+        assert (cells[:count] <= most).all(), (count, cells[:count])
+
+
 def test_batched_uniforms_are_the_separate_draws():
     """`draws.uniforms` relies on partitionable threefry (element i depends on the key and i only)."""
     keys = list(jax.random.split(jax.random.PRNGKey(3), 4))

@@ -13,9 +13,11 @@ distances and map files, ...; exit 2 naming the setting); a folder without one (
 
 - `success` (and the other 0/1 rates): the difference of the rates, with the exact two-sided McNemar
   test on the discordant episodes (one planner succeeds, the other does not).
-- every other metric: the mean of the per-episode differences A - B with a 95 % normal interval and a
-  two-sided p-value. Episodes count only where both values are defined, and by default only where
-  both planners succeeded (`--all-episodes` drops that condition): an episode that fails drives on
+- every other metric: the mean of the per-episode differences A - B with a 95 % interval and the
+  two-sided p-value of the paired t test (Student's t with n - 1 degrees of freedom; until 2026-12-18
+  the normal approximation, too small a p and too narrow an interval for a few pairs). Episodes count
+  only where both values are defined, and by default only where both planners succeeded
+  (`--all-episodes` drops that condition): an episode that fails drives on
   until the time limit (in evaluation a collision stops the robot's move but not the episode), so its
   path length, time and smoothness measure something else.
 
@@ -30,12 +32,14 @@ import csv
 import itertools
 import math
 import sys
+from fractions import Fraction
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-_Z95 = 1.959963984540054
+from holonav_jax import metrics
+
 RATE_METRICS = ("success", "timeout")
 
 
@@ -95,8 +99,8 @@ def mcnemar_p(only_first: int, only_second: int) -> float:
     if n == 0:
         return 1.0
     k = min(only_first, only_second)
-    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
-    return min(1.0, 2.0 * tail)
+    tail = Fraction(sum(math.comb(n, i) for i in range(k + 1)), 2**n)  # exact: 2.0**n overflows from n = 1024
+    return min(1.0, float(2 * tail))
 
 
 def compare(first: dict[int, dict[str, float]], second: dict[int, dict[str, float]], metric: str,
@@ -121,9 +125,9 @@ def compare(first: dict[int, dict[str, float]], second: dict[int, dict[str, floa
     d = a - b
     mean = float(d.mean())
     sd = float(d.std(ddof=1))
-    half = _Z95 * sd / math.sqrt(n)
-    if sd > 0:
-        p = math.erfc(abs(mean) / (sd / math.sqrt(n)) / math.sqrt(2.0))  # two-sided, normal approximation
+    half = metrics.student_t_95(n - 1) * sd / math.sqrt(n)
+    if sd > 0:  # two-sided paired t test
+        p = 1.0 - metrics.student_t_central(mean / (sd / math.sqrt(n)), n - 1)
     else:  # every difference equal: no doubt either way
         p = 1.0 if mean == 0 else 0.0
     return n, float(a.mean()), float(b.mean()), mean, mean - half, mean + half, p

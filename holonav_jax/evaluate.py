@@ -62,7 +62,8 @@ RANGES = {"success": (0.0, 1.0), "collisions": (0.0, math.inf), "timeout": (0.0,
           "mean_abs_jerk": (0.0, math.inf), "mean_curvature": (0.0, math.inf),
           "min_clearance": (-math.inf, math.inf)}
 LEGEND = ("Means over episodes with 95 % intervals: rates with the Wilson interval [low, high]; other metrics "
-          "mean ± half the normal-approximation interval, or [low, high] where that interval was clipped to the "
+          "mean ± half Student's t interval (n - 1 degrees of freedom), or [low, high] where that interval was "
+          "clipped to the "
           "metric's range. Time to goal counts successful episodes only.")
 # m, default `clearance_reach`: the environment's step measures static clearance only up to
 # robot.clearance_range (0.4 m, all its rewards need), which most episodes' minimum clearance exceeds.
@@ -332,7 +333,8 @@ def shortest_paths(env, params, scenario, start: np.ndarray) -> np.ndarray:
     """f64[E] metres: each episode's shortest path from its start to the goal region, for SPL.
 
     The any-angle (string-pulled) path on the grid inflated by the robot radius, less the goal radius
-    (an episode succeeds on entering that disc), so that the optimal path scores SPL 1.
+    (an episode succeeds on entering that disc), so that the optimal path scores SPL 1 but for its last
+    step's way into the disc (at most 0.1 m).
     """
     from holonav_jax import shortest_path
 

@@ -12,19 +12,23 @@ Definitions (reference/baselines-metrics.md):
 - time to goal: steps x dt (steps = valid entries - 1), successful episodes only (NaN otherwise);
 - SPL (Anderson et al. 2018): success x shortest / max(path length, shortest), where `shortest` is the
   length of the shortest path to the goal region (`evaluate` uses the any-angle path of `shortest_path`
-  less the goal radius, so that the optimal path scores exactly 1);
+  less the goal radius, so that the optimal path scores 1 but for the last step's way into the goal disc:
+  up to one step, 0.1 m, so SPL stays slightly below 1: at most 0.993 in the committed episodes);
 - jerk: the true third derivative of position along the path, i.e. the second difference of the speed
   divided by dt^2 (arena-evaluation forgets the division), mean of its absolute value, m/s^3;
 - curvature: Menger curvature 4 * area / (product of the sides) of consecutive position triples, mean
   over triples whose sides are all longer than `min_segment` (a robot standing still has no curvature);
 - minimum clearance over the episode.
 
-`summarize` gives the mean and a 95 % interval over episodes: Wilson for rates, otherwise the normal
-approximation clipped to the metric's range (an SPL interval never passes 1, a length never goes below 0).
+`summarize` gives the mean and a 95 % interval over episodes: Wilson for rates, otherwise Student's t
+(mean +- t_{0.975, n-1} s / sqrt(n): with few values, e.g. a time to goal over a handful of successes, the
+normal 1.96 would be far too narrow) clipped to the metric's range (an SPL interval never passes 1, a
+length never goes below 0).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -107,23 +111,52 @@ class Summary(NamedTuple):
 
 
 def wilson_interval(successes: int, n: int) -> tuple[float, float]:
-    """95 % Wilson score interval of a rate."""
+    """95 % Wilson score interval of a rate, within [0, 1] (rounding would leave 0 of n at -3e-17)."""
     if n == 0:
         return math.nan, math.nan
     p = successes / n
     denom = 1 + _Z95**2 / n
     centre = (p + _Z95**2 / (2 * n)) / denom
     half = _Z95 * math.sqrt(p * (1 - p) / n + _Z95**2 / (4 * n * n)) / denom
-    return centre - half, centre + half
+    return max(centre - half, 0.0), min(centre + half, 1.0)
+
+
+def student_t_central(t: float, dof: int) -> float:
+    """P(|T| <= t) for Student's t with `dof` (an integer >= 1) degrees of freedom: the finite series of
+    Abramowitz & Stegun 26.7.3 (odd dof) and 26.7.4 (even). 1 - this is the two-sided p of a t statistic."""
+    theta = math.atan(abs(t) / math.sqrt(dof))
+    c2, sin = math.cos(theta) ** 2, math.sin(theta)
+    if dof % 2:
+        term = total = math.cos(theta) if dof > 1 else 0.0
+        for k in range(1, (dof - 3) // 2 + 1):
+            term *= c2 * (2 * k) / (2 * k + 1)
+            total += term
+        return 2.0 / math.pi * (theta + sin * total)
+    term = total = 1.0
+    for k in range(1, (dof - 2) // 2 + 1):
+        term *= c2 * (2 * k - 1) / (2 * k)
+        total += term
+    return sin * total
+
+
+@functools.lru_cache(maxsize=None)
+def student_t_95(dof: int) -> float:
+    """t_{0.975, dof}: the half-width factor of a two-sided 95 % interval (12.71 for 1, 1.976 for 149)."""
+    low, high = 0.0, 1e3
+    for _ in range(100):  # bisection on the central probability (increasing in t) to float precision
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if student_t_central(mid, dof) < 0.95 else (low, mid)
+    return 0.5 * (low + high)
 
 
 def summarize(values: np.ndarray, rate: bool = False,
               bounds: tuple[float, float] = (-math.inf, math.inf)) -> Summary:
     """Mean and 95 % interval over episodes, ignoring NaN.
 
-    Rates (0/1 values) get the Wilson interval. Other metrics get the normal approximation
-    mean +- 1.96 s / sqrt(n), clipped to `bounds` (the range the metric can take): near a bound, e.g. an
-    SPL of 0.98 over 30 episodes, the unclipped interval would claim values the metric cannot have.
+    Rates (0/1 values) get the Wilson interval. Other metrics get Student's t interval
+    mean +- t_{0.975, n-1} s / sqrt(n) (1.976 at 150 values, 2.78 at 5), clipped to `bounds` (the range
+    the metric can take): near a bound, e.g. an SPL of 0.98 over 30 episodes, the unclipped interval
+    would claim values the metric cannot have.
     """
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]
@@ -134,6 +167,6 @@ def summarize(values: np.ndarray, rate: bool = False,
     if rate:
         low, high = wilson_interval(int(round(v.sum())), n)
     else:
-        half = _Z95 * float(v.std(ddof=1)) / math.sqrt(n) if n > 1 else math.nan
+        half = student_t_95(n - 1) * float(v.std(ddof=1)) / math.sqrt(n) if n > 1 else math.nan
         low, high = max(mean - half, bounds[0]), min(mean + half, bounds[1])
     return Summary(mean, low, high, n)

@@ -73,25 +73,41 @@ def test_spl_hand_cases():
     assert float(metrics.spl(jnp.array(False), 5.0, 5.0)) == 0.0
 
 
-def test_wilson_and_normal_intervals():
+# t_{0.975, dof} from the tables
+T95 = {1: 12.706205, 2: 4.302653, 3: 3.182446, 4: 2.776445, 10: 2.228139, 29: 2.045230, 149: 1.976013}
+
+
+def test_student_t_quantiles_and_p_values_are_the_tables():
+    for dof, t in T95.items():
+        assert metrics.student_t_95(dof) == pytest.approx(t, abs=2e-6), dof
+        assert metrics.student_t_central(t, dof) == pytest.approx(0.95, abs=1e-6), dof  # tables: 6 decimals
+    # closed forms: dof 1 (Cauchy) 2 atan(t) / pi, dof 2 t / sqrt(2 + t^2); a two-sided p of t = 2 at 10 dof
+    assert metrics.student_t_central(1.5, 1) == pytest.approx(2 * math.atan(1.5) / math.pi)
+    assert metrics.student_t_central(1.5, 2) == pytest.approx(1.5 / math.sqrt(2 + 1.5**2))
+    assert 1 - metrics.student_t_central(2.0, 10) == pytest.approx(0.073388, abs=1e-6)
+    assert metrics.student_t_central(-2.0, 10) == metrics.student_t_central(2.0, 10)
+
+
+def test_wilson_and_t_intervals():
     low, high = metrics.wilson_interval(8, 10)
     assert (low, high) == pytest.approx((0.4902, 0.9433), abs=1e-4)  # textbook value
+    assert metrics.wilson_interval(0, 7)[0] == 0.0 and metrics.wilson_interval(20, 20)[1] == 1.0  # not -3e-17
     s = metrics.summarize(np.array([1.0, 2.0, 3.0, np.nan]))
     assert s.count == 3 and s.mean == pytest.approx(2.0)
-    assert s.high - s.mean == pytest.approx(1.959964 * 1.0 / math.sqrt(3), rel=1e-6)
+    assert s.high - s.mean == pytest.approx(T95[2] * 1.0 / math.sqrt(3), rel=1e-6)
     r = metrics.summarize(np.array([1, 1, 0, 1, 1, 1, 1, 0, 1, 1.0]), rate=True)
     assert (r.low, r.high) == pytest.approx((0.4902, 0.9433), abs=1e-4)
 
 
-def test_normal_interval_is_clipped_to_the_metric_range():
-    spl = np.array([1.0] * 28 + [0.6, 0.5])  # mean 0.97, normal half-width 1.96 * 0.1149 / sqrt(30) = 0.0411
+def test_t_interval_is_clipped_to_the_metric_range():
+    spl = np.array([1.0] * 28 + [0.6, 0.5])  # mean 0.97, half-width 2.045 * 0.1149 / sqrt(30) = 0.0429
     s = metrics.summarize(spl, bounds=(0.0, 1.0))
-    half = 1.959964 * np.std(spl, ddof=1) / math.sqrt(30)
+    half = T95[29] * np.std(spl, ddof=1) / math.sqrt(30)
     assert s.mean + half > 1.0  # the unclipped interval would pass SPL's maximum ...
-    assert s.high == 1.0 and s.low == pytest.approx(s.mean - half, rel=1e-9)  # ... the clipped one stops there
+    assert s.high == 1.0 and s.low == pytest.approx(s.mean - half, rel=1e-6)  # ... the clipped one stops there
     lengths = np.array([0.0, 0.0, 0.0, 3.0])  # mean 0.75, half-width 1.47: would go below 0 m
     s = metrics.summarize(lengths, bounds=(0.0, math.inf))
-    assert s.low == 0.0 and s.high == pytest.approx(0.75 + 1.959964 * 1.5 / 2, rel=1e-6)
+    assert s.low == 0.0 and s.high == pytest.approx(0.75 + T95[3] * 1.5 / 2, rel=1e-6)
     inside = metrics.summarize(np.array([0.4, 0.5, 0.6]), bounds=(0.0, 1.0))  # far from the bounds: untouched
     assert inside.high - inside.mean == pytest.approx(inside.mean - inside.low, rel=1e-9)
     assert math.isnan(metrics.summarize(np.array([0.5]), bounds=(0.0, 1.0)).high)  # one value: no interval

@@ -25,6 +25,9 @@ def test_mcnemar_exact_p_values_by_hand():
     assert paired_eval.mcnemar_p(4, 1) == pytest.approx(2 * (1 + 5) / 32)
     assert paired_eval.mcnemar_p(3, 3) == 1.0  # the doubled tail passes 1 and is capped
     assert paired_eval.mcnemar_p(0, 0) == 1.0  # no discordant episode: no evidence
+    # 1,030 discordant episodes (2^1030 overflows a float): near the normal approximation with continuity
+    # correction, z = (30 - 1) / sqrt(1030) = 0.904, p = 0.366
+    assert paired_eval.mcnemar_p(500, 530) == pytest.approx(0.366, abs=0.002)
 
 
 def test_path_difference_counts_only_episodes_both_succeeded(tmp_path):
@@ -34,13 +37,13 @@ def test_path_difference_counts_only_episodes_both_succeeded(tmp_path):
     table = paired_eval.read_episodes([write_episodes(tmp_path / "e.csv", rows)])
     (row,) = paired_eval.comparisons(table, "path_length", None, None, both_succeeded=True)
     d = np.array([-1.0, -0.5, -2.0])
-    half = 1.959963984540054 * d.std(ddof=1) / math.sqrt(3)
+    half = 4.302653 * d.std(ddof=1) / math.sqrt(3)  # t_{0.975, 2} (tables)
     assert (row.first, row.second, row.pairs) == ("A", "B", 3)
     assert (row.mean_first, row.mean_second) == pytest.approx((11.0, 12.166666666666666))
     assert row.difference == pytest.approx(d.mean())
     assert (row.low, row.high) == pytest.approx((d.mean() - half, d.mean() + half))
-    z = abs(d.mean()) / (d.std(ddof=1) / math.sqrt(3))
-    assert row.p_value == pytest.approx(math.erfc(z / math.sqrt(2)))
+    t = abs(d.mean()) / (d.std(ddof=1) / math.sqrt(3))
+    assert row.p_value == pytest.approx(1 - t / math.sqrt(2 + t * t))  # the paired t test: 2 dof in closed form
 
     (every,) = paired_eval.comparisons(table, "path_length", None, None, both_succeeded=False)
     assert every.pairs == 4 and every.difference == pytest.approx(np.mean([-1.0, -0.5, -11.0, -2.0]))

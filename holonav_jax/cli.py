@@ -8,8 +8,11 @@ OmegaConf-style: `network.scan_channels=[32,64]`.
 from __future__ import annotations
 
 import dataclasses
+import os
+from pathlib import Path
 from typing import Any, Sequence
 
+import yaml
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -35,6 +38,13 @@ def parse(schema: type, args: Sequence[str], defaults: dict[str, Any] | Any = No
     for arg in args:
         if "=" not in arg:
             raise UsageError(f"argument {arg!r} is not key=value (see --help)")
+        try:  # OmegaConf reads each value as YAML and lets YAML's errors through without the key
+            OmegaConf.from_dotlist([arg])
+        except yaml.YAMLError as err:
+            key, value = arg.split("=", 1)
+            reason = str(err).splitlines()[0]
+            raise UsageError(f"{key}: cannot read {value!r} ({reason}); a value holding YAML characters such as "
+                             f"[ ] , : @ * needs YAML quotes inside the shell's, e.g. {key}=\"'{value}'\"") from None
     try:
         if dataclasses.is_dataclass(defaults):
             base = OmegaConf.merge(base, OmegaConf.structured(defaults))
@@ -68,6 +78,19 @@ def _dotlist_value(v: Any) -> str:
     if isinstance(v, (tuple, list)):
         return "[" + ",".join(str(x) for x in v) + "]"
     return str(v)
+
+
+def unwritable_folder(path: Path | str) -> str | None:
+    """Why outputs cannot go into folder `path` (None if they can): it, or the nearest part of it that
+    exists, is a file, or that part is not writable. Checked before heavy work, so it fails early."""
+    probe = Path(path).absolute()
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"{probe} is a file, not a folder"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"{probe} is not writable"
+    return None
 
 
 def to_yaml(cfg: Any) -> str:

@@ -63,7 +63,7 @@ class MapConfig:
     box_fraction: float = 0.5  # share of static obstacles that are boxes (the rest are circles), chosen
     wall_thickness: float = 0.2  # m, indoor walls, chosen
     door_width: float = 1.0  # m, indoor doors, chosen (> 2 * robot radius with margin)
-    max_walls: int = 3  # indoor: at most this many vertical and this many horizontal walls, static
+    max_walls: int = 3  # indoor: 1 to this many walls per direction (fewer if room_min says so), static
     wall_jitter: float = 0.2  # indoor walls sit at even spacing +- this fraction of it, chosen
     room_min: float = 3.0  # m, chosen: walls per direction are capped so that their even spacing is >= this
     mixed_room_fraction: float = 0.5  # share of a mixed map's side (in x) given to rooms, the rest open, chosen
@@ -245,8 +245,24 @@ def _fail(setting: str, message: str) -> None:
     raise ValueError(f"{setting}: {message}")
 
 
+def check_finite(node: Any, prefix: str = "") -> None:
+    """Raise ValueError naming the first float setting of the dataclass `node` (its sections included, each
+    entry of a tuple too) that is nan or +-inf. Run before the range checks: a comparison with nan is
+    always false, so `x < 0`-style checks let nan through."""
+    for f in dataclasses.fields(node):
+        value, name = getattr(node, f.name), prefix + f.name
+        if dataclasses.is_dataclass(value):
+            check_finite(value, name + ".")
+            continue
+        entries = enumerate(value) if isinstance(value, tuple) else [(None, value)]
+        for i, v in entries:
+            if isinstance(v, float) and not math.isfinite(v):
+                _fail(name if i is None else f"{name}[{i}]", f"must be a finite number, got {v}")
+
+
 def _validate(cfg: EnvConfig) -> None:
     r, las, m, cr, st, pl = cfg.robot, cfg.laser, cfg.map, cfg.crowd, cfg.stages, cfg.plan
+    check_finite(cfg)
     if not 1 <= cfg.agent <= 6:
         _fail("agent", f"must be in 1..6 (paper Table I), got {cfg.agent}")
     if pl.max_points < 2:
@@ -338,6 +354,16 @@ def _validate(cfg: EnvConfig) -> None:
     for name in ("wall_jitter", "start_jitter", "cluster_margin"):
         if not 0 <= getattr(m, name) < 0.5:
             _fail(f"map.{name}", f"must be in [0, 0.5), got {getattr(m, name)}")
+    for name in ("max_walls", "num_clusters", "max_generation_attempts"):
+        if getattr(m, name) < 1:
+            _fail(f"map.{name}", f"must be >= 1, got {getattr(m, name)}")
+    if not 0 <= m.box_fraction <= 1:
+        _fail("map.box_fraction", f"must be in [0, 1], got {m.box_fraction}")
+    for name in ("wall_thickness", "room_min"):
+        if not getattr(m, name) > 0:
+            _fail(f"map.{name}", f"must be > 0 m, got {getattr(m, name)}")
+    if any(spread < 0 for spread in st.cluster_spread):
+        _fail("stages.cluster_spread", f"every entry must be >= 0 m, got {list(st.cluster_spread)}")
     if not 0 < m.mixed_room_fraction <= 1:
         _fail("map.mixed_room_fraction", f"must be in (0, 1], got {m.mixed_room_fraction}")
     if not 0 < m.obstacle_radius_min <= m.obstacle_radius_max:

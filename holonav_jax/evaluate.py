@@ -49,6 +49,7 @@ import numpy as np
 from holonav_jax import cli
 from holonav_jax import scenarios as scenarios_lib
 from holonav_jax.cli import UsageError
+from holonav_jax.config import check_finite
 
 METRICS = ("success", "collisions", "timeout", "path_length", "time_to_goal", "spl", "mean_abs_jerk",
            "mean_curvature", "min_clearance")
@@ -172,10 +173,27 @@ def check_planner(name: str) -> str:
                          "folder (no config.yaml)")
     if not (run / "checkpoints").is_dir():
         raise UsageError(f"planners: run folder {name!r} has no checkpoints")
+    cfg = _run_config(name)
+    return _run_label(run, cfg, _seed_index(name, cfg))
+
+
+def _run_config(name: str):
+    """The TrainConfig saved in the run folder of planner `name`; UsageError naming it if unreadable (a
+    malformed file, or a key this version of the code does not know)."""
     from holonav_jax.train_config import TrainConfig
 
-    cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
-    return _run_label(run, cfg, _seed_index(name, cfg))
+    run, _ = split_run_seed(name)
+    try:
+        return cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    except Exception as err:  # noqa: BLE001 - any parse failure means the same thing here
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise UsageError(f"planners: {name}: cannot read {run / 'config.yaml'} ({reason})") from None
+
+
+def _differences(trained: Any, evaluated: Any, prefix: str) -> list[str]:
+    """'key (value in the run, value in the evaluation)' for each field of two config sections that differs."""
+    return [f"{prefix}.{f.name} ({getattr(trained, f.name)!r} in the run, {getattr(evaluated, f.name)!r} here)"
+            for f in dataclasses.fields(trained) if getattr(trained, f.name) != getattr(evaluated, f.name)]
 
 
 def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
@@ -195,16 +213,16 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
         return _CLASSIC_CACHE[(name, env)]
 
     from holonav_jax import checkpoint, networks, trainer
-    from holonav_jax.train_config import TrainConfig
 
     run, _ = split_run_seed(name)
-    cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    cfg = _run_config(name)
     seed_index = _seed_index(name, cfg)
     eval_cfg = env_for_agent(cfg.agent).config
-    for section in ("robot", "laser", "plan"):  # what the policy's observation and actions depend on
-        if getattr(cfg.env, section) != getattr(eval_cfg, section):
-            raise UsageError(f"planners: {name} was trained with other env.{section} settings than the "
-                             "evaluation uses (the defaults)")
+    differing = [d for section in ("robot", "laser", "plan")  # what the policy's observation and actions read
+                 for d in _differences(getattr(cfg.env, section), getattr(eval_cfg, section), f"env.{section}")]
+    if differing:
+        raise UsageError(f"planners: {name} was trained with other settings than the evaluation's (the "
+                         f"defaults), which it cannot change: {'; '.join(differing)}")
     prog = trainer.make_program(cfg)
     abstract = jax.eval_shape(trainer.make_init(prog), jax.random.split(jax.random.PRNGKey(0), cfg.num_seeds))
     try:
@@ -679,7 +697,13 @@ def _progress(cfg: EvalConfig, total: int):
 
 
 def parse(argv: Sequence[str]) -> EvalConfig:
+    """The evaluation's settings from `key=value` arguments, checked: reads every listed run's config.yaml
+    and every `map:` scenario's map; UsageError naming the key otherwise."""
     cfg = cli.parse(EvalConfig, list(argv))
+    try:
+        check_finite(cfg)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     if cfg.episodes < 1:
         raise UsageError(f"episodes: must be >= 1, got {cfg.episodes}")
     if cfg.max_steps < 1:
@@ -694,6 +718,9 @@ def parse(argv: Sequence[str]) -> EvalConfig:
                          f"{shape.map.size * shape.map.resolution:g} m map), got {cfg.clearance_reach}")
     if cfg.progress not in ("auto", "bar", "log"):
         raise UsageError(f"progress: must be auto, bar or log, got {cfg.progress!r}")
+    problem = cli.unwritable_folder(cfg.out)
+    if problem:
+        raise UsageError(f"out: {problem}")
     if not cfg.overwrite and earlier_results(Path(cfg.out)):
         raise UsageError(f"out: {cfg.out} holds an earlier evaluation ({', '.join(earlier_results(Path(cfg.out)))}): "
                          "choose another out, remove it, or pass overwrite=true to replace it")

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from holonav_jax import cli
 from holonav_jax.rewards import TERMS
 from holonav_jax.run_csv import read_whole_rows
 
@@ -42,7 +43,11 @@ def read_run(run_dir: Path, warn=None) -> dict[int, dict[str, np.ndarray]]:
         raise RunFolderError(f"{path} has no rows yet (nothing to plot)")
     by_seed: dict[int, dict[str, list[float]]] = {}
     for line, row in enumerate(read.rows, start=2):
-        cols = by_seed.setdefault(int(row["seed"]), {k: [] for k in row})
+        try:
+            seed = int(row["seed"])
+        except ValueError:
+            raise RunFolderError(f"{path} line {line}: seed is {row['seed']!r}, not a whole number") from None
+        cols = by_seed.setdefault(seed, {k: [] for k in row})
         for k, v in row.items():
             try:
                 cols[k].append(float(v) if v != "" else np.nan)
@@ -59,7 +64,10 @@ def read_agent(run_dir: Path) -> int:
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
         raise RunFolderError(f"{run_dir} is not a run folder (no config.yaml)")
-    agent = (yaml.safe_load(path.read_text()) or {}).get("agent")
+    try:
+        agent = (yaml.safe_load(path.read_text()) or {}).get("agent")
+    except (yaml.YAMLError, AttributeError) as err:  # AttributeError: a YAML text that is not a mapping
+        raise RunFolderError(f"{path}: not a run's config ({str(err).splitlines()[0]})") from None
     if not isinstance(agent, int):
         raise RunFolderError(f"{path}: no agent number (agent: {agent!r})")
     return agent
@@ -286,6 +294,10 @@ def main(argv=None) -> int:
                   for label, r in zip(labels, args.runs)}
     except RunFolderError as err:
         print(f"error: {err}", file=sys.stderr)
+        return 2
+    problem = cli.unwritable_folder(args.out)
+    if problem:
+        print(f"error: --out: {problem}", file=sys.stderr)
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -98,6 +98,8 @@ def load(yaml_path: str | Path) -> RosMap:
         meta = yaml.safe_load(yaml_path.read_text())
     except (OSError, yaml.YAMLError) as err:
         raise MapFileError(f"{yaml_path}: cannot read the map's YAML ({err})") from None
+    except UnicodeDecodeError:
+        raise MapFileError(f"{yaml_path}: not a text file; give the map's .yaml, not its image") from None
     if not isinstance(meta, dict):
         raise MapFileError(f"{yaml_path}: expected a mapping with image, resolution, origin, ...")
     missing = [k for k in ("image", "resolution", "origin", "occupied_thresh", "free_thresh") if k not in meta]

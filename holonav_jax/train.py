@@ -116,6 +116,9 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
         if run_dir.exists():
             raise UsageError(f"name: run folder {run_dir} exists; continue it with resume={run_dir} "
                              "or pick another name=")
+        problem = cli.unwritable_folder(cfg.runs_dir)
+        if problem:
+            raise UsageError(f"runs_dir: {problem}")
     try:
         validate(cfg, device_count)
     except ValueError as err:
@@ -466,7 +469,7 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, hel
             if not np.all(metrics["finite"]):
                 bad = done_updates + 1 + int(np.argmin(np.all(metrics["finite"], axis=0)))
                 last = store.latest_step()
-                kept = ("no checkpoint was saved before it" if last is None
+                kept = (f"no checkpoint was saved before it (remove {run_dir} to use its name again)" if last is None
                         else f"the last checkpoint (update {last}) in {run_dir / CHECKPOINT_DIR} is intact")
                 print(f"error: non-finite loss or parameters at update {bad}; stopped, saving nothing more: {kept}. "
                       "Start a new run with other numbers (a lower ppo.learning_rate?)", file=sys.stderr)

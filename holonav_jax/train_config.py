@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from holonav_jax.config import NUM_STAGES, EnvConfig
+from holonav_jax.config import NUM_STAGES, EnvConfig, check_finite
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,6 +145,7 @@ def _fail(setting: str, message: str) -> None:
 
 def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
     """Raise ValueError naming the first setting that cannot work; return `cfg` otherwise."""
+    check_finite(cfg)
     if (cfg.env.agent, cfg.env.stage) != (cfg.agent, cfg.curriculum.start_stage):
         _fail("env.agent/env.stage", "set agent= and curriculum.start_stage= instead (see `with_env_resolved`)")
     if not 1 <= cfg.agent <= 6:

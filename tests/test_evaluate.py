@@ -433,6 +433,44 @@ def test_a_seed_the_run_did_not_train_exits_2(suffix, message, capsys, tmp_path)
     assert not (tmp_path / "x").exists()
 
 
+def test_a_run_the_evaluation_cannot_read_or_replay_exits_2_naming_why(capsys, tmp_path):
+    """A config.yaml with a key this code does not know (another version's run), a malformed one, and a
+    run trained with another plan setting than the evaluation's: exit 2, naming the file or the setting
+    with both values (the last before any checkpoint is read: the folder has none)."""
+    def run_folder(name, text):
+        run = tmp_path / name
+        (run / "checkpoints").mkdir(parents=True)
+        (run / "config.yaml").write_text(text)
+        return run
+
+    ok = cli.to_yaml(TrainConfig().with_env_resolved())
+    for run, message in ((run_folder("newer", ok + "a_key_of_another_version: 3\n"), "a_key_of_another_version"),
+                         (run_folder("broken", "agent: [1\n"), "cannot read")):
+        assert evaluate.main([f"planners={run}", f"out={tmp_path / 'x'}"]) == 2
+        err = capsys.readouterr().err
+        assert f"planners: {run}: cannot read {run / 'config.yaml'}" in err and message in err
+    cfg = TrainConfig().with_env_resolved()
+    other = cli.to_yaml(cfg.__class__(**{**cfg.__dict__, "env": cfg.env.replace(**{"plan.replan_distance": 1.2})}))
+    run = run_folder("replan", other)
+    assert evaluate.main([f"planners={run}", "scenarios=obs5", "episodes=1", "max_steps=2",
+                          f"out={tmp_path / 'x'}"]) == 2
+    assert "env.plan.replan_distance (1.2 in the run, 1.0 here)" in capsys.readouterr().err
+
+
+def test_output_paths_and_values_yaml_cannot_read_exit_2(capsys, tmp_path):
+    afile = tmp_path / "notes.txt"
+    afile.write_text("keep me")
+    image = tmp_path / "office.pgm"
+    image.write_bytes(b"P5 2 2 255 \xfe\xff\x00\x01")
+    for args, message in ((["planners=dwa", f"out={afile}"], f"out: {afile} is a file, not a folder"),
+                          (["planners=dwa", f"out={afile / 'eval'}"], f"out: {afile} is a file, not a folder"),
+                          (["scenarios=,"], "scenarios: cannot read ','"),
+                          ([f"scenarios=map:{image}"], "give the map's .yaml, not its image")):
+        assert evaluate.main([f"out={tmp_path / 'x'}", *args]) == 2
+        assert message in capsys.readouterr().err
+    assert afile.read_text() == "keep me" and not (tmp_path / "x").exists()
+
+
 def test_episode_table_scores_outcomes_by_the_collision_allowance():
     """Three hand-made episodes (0.1 m per step along x, dt 0.1 s): one reaches the goal at its third
     step after touching something at its second, one reaches it cleanly at its fourth, one never does."""

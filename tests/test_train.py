@@ -464,12 +464,67 @@ def test_pool_reserve_must_fit_the_pool():
     (["curriculum.step_back=true", "curriculum.step_back_success=0.9"], "curriculum.step_back_success"),
     (["network.scan_groups=[8,3.5]"], "network.scan_groups: cannot use '[8,3.5]'"),  # a bad element of a list
     (["seed=1", "env.stages.size=[a,b,c,d,e,f,g]"], "env.stages.size: cannot use"),
+    (["env.reward.approach_closer=nan"], "env.reward.approach_closer: must be a finite number"),
+    (["env.robot.clearance_range=inf"], "env.robot.clearance_range: must be a finite number"),  # was OverflowError
+    (["env.stages.cluster_spread=[0,0,0,0,0,0,nan]"], "env.stages.cluster_spread[6]: must be a finite number"),
+    (["env.map.max_walls=0"], "env.map.max_walls"),
+    (["env.map.num_clusters=0"], "env.map.num_clusters"),
+    (["name=["], "name: cannot read '['"),  # YAML's own error, not OmegaConf's
+    (["name=@x"], "name: cannot read '@x'"),
 ])
 def test_bad_cli_input_exits_2_naming_the_key(args, key, tmp_path, capsys):
     assert train.main([*args, f"runs_dir={tmp_path}"]) == 2
     err = capsys.readouterr().err
     assert key in err
     assert not any(tmp_path.iterdir())  # nothing was written
+
+
+def _float_settings(node, prefix=""):
+    """(dotted key, index or None) of every float setting of a config dataclass, tuple entries included."""
+    for f in dataclasses.fields(node):
+        value = getattr(node, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from _float_settings(value, f"{prefix}{f.name}.")
+        elif isinstance(value, float):
+            yield f"{prefix}{f.name}", None
+        elif isinstance(value, tuple) and value and isinstance(value[0], float):
+            yield f"{prefix}{f.name}", len(value) - 1
+
+
+def _get_setting(cfg, key: str):
+    for name in key.split("."):
+        cfg = getattr(cfg, name)
+    return cfg
+
+
+def _replace_setting(cfg, key: str, value):
+    head, _, rest = key.partition(".")
+    if not rest:
+        return dataclasses.replace(cfg, **{head: value})
+    return dataclasses.replace(cfg, **{head: _replace_setting(getattr(cfg, head), rest, value)})
+
+
+def test_every_float_setting_refuses_nan_and_inf_naming_it():
+    """A comparison with nan is false, so range checks alone let it through (a nan reward weight trained
+    until the loss went non-finite); every float setting, each tuple's last entry too, is checked."""
+    base = TrainConfig().with_env_resolved()
+    settings = list(_float_settings(base))
+    assert len(settings) > 60 and ("env.reward.goal", None) in settings and ("ppo.gamma", None) in settings
+    for key, index in settings:
+        for bad in (float("nan"), float("inf"), -float("inf")):
+            value = bad if index is None else (*_get_setting(base, key)[:index], bad)
+            with pytest.raises(ValueError) as err:
+                validate(_replace_setting(base, key, value))
+            name = key if index is None else f"{key}[{index}]"
+            assert str(err.value) == f"{name}: must be a finite number, got {bad}", key
+
+
+def test_a_runs_dir_that_is_a_file_exits_2_before_anything_is_built(tmp_path, capsys):
+    afile = tmp_path / "notes.txt"
+    afile.write_text("keep me")
+    assert train.main(["agent=1", f"runs_dir={afile}"]) == 2
+    assert f"runs_dir: {afile} is a file, not a folder" in capsys.readouterr().err
+    assert afile.read_text() == "keep me"
 
 
 def test_help_lists_every_key_with_its_default(capsys):
@@ -914,9 +969,19 @@ def test_plots_leave_out_a_row_cut_short_and_refuse_runs_they_cannot_draw(tmp_pa
     assert f"| {other} | 0 | 0 | – | 200 | 0.15 |" in captured.out
     assert (out / "training_success.png").read_bytes()[:4] == b"\x89PNG"
     empty = _metrics_folder(tmp_path / "empty", 0)
+    bad_seed = _metrics_folder(tmp_path / "bad_seed", 2)
+    rows = (bad_seed / train.METRICS_FILE).read_text().splitlines()
+    (bad_seed / train.METRICS_FILE).write_text("\n".join([rows[0], "x" + rows[1][1:], *rows[2:]]) + "\n")
+    unreadable_config = _metrics_folder(tmp_path / "bad_config", 2)
+    (unreadable_config / "config.yaml").write_text("agent: [1\n")
+    afile = tmp_path / "figures.txt"
+    afile.write_text("")
     for args, message in [([str(empty)], "metrics.csv has no rows yet"), ([str(run), str(run)], "listed twice"),
-                          ([str(run), "--smooth", "0"], "--smooth: must be >= 1")]:
-        assert plots.main([*args, "--out", str(out)]) == 2
+                          ([str(run), "--smooth", "0"], "--smooth: must be >= 1"),
+                          ([str(bad_seed)], "line 2: seed is 'x"),
+                          ([str(unreadable_config), "--color-by", "agent"], "config.yaml: not a run's config"),
+                          ([str(run), "--out", str(afile)], f"--out: {afile} is a file, not a folder")]:
+        assert plots.main(["--out", str(out), *args]) == 2  # (a later --out wins)
         assert message in capsys.readouterr().err
     assert plots.run_labels(["x/run", "y/other"]) == ["run", "other"]
 

@@ -7,9 +7,12 @@ Two kinds of settings live here:
   jitted code; changing one recompiles.
 * **numbers** (the stage table, reward weights, robot limits, crowd speeds) are copied into `EnvParams`
   (a pytree of arrays, see `env.py`) by `NavEnv.default_params` / `params_with_pool`; changing them
-  does not recompile. The robot's radius and clearance range, the laser (`LaserConfig`) and the crowd's
-  dynamics (`CrowdConfig`) are static: the radius inflates every level, the clearance range sizes the
-  clearance window, the range sizes the laser's tables, and the crowd model closes over its constants.
+  does not recompile. The robot's radius and clearance range, the laser (`LaserConfig`), the map
+  generator's numbers (`MapConfig`) and the crowd's dynamics (`CrowdConfig`) are static: the radius
+  inflates every level, the clearance range sizes the clearance window, the range sizes the laser's
+  tables, and the level generator and the crowd model close over their constants (moving them into
+  `EnvParams` would change the structure of every checkpoint). `tests/test_train.py` lists every
+  setting of the trainer in one of these classes.
 
 Sources of the defaults are given next to each field: "paper" = Kästner et al., "arena" = the public
 arena-rosnav code, "chosen" = our choice where both are silent.
@@ -141,14 +144,17 @@ class RewardConfig:
 
 @dataclasses.dataclass(frozen=True)
 class StageTable:
-    """One column per curriculum stage (paper: 7 stages), in the order of arena2d's 7-stage file; the
-    contents follow the paper's stage descriptions (DESIGN.md), so the counts are not arena2d's."""
+    """One column per curriculum stage (paper: 7 stages), in the order of arena2d's 7-stage file. Map kinds
+    and sizes are the paper's; which obstacle kinds a stage has follows the paper's stage descriptions
+    (DESIGN.md); the counts are chosen, of the order of arena2d's (static / dynamic 0/0, 10/0, 20/0,
+    0/10, 10/10, 13/13, 16/16): stage 4 has static obstacles only, as the paper describes it, and the
+    outdoor stages 5 and 7 have more static obstacles (20, 24) to fill their 20 m maps."""
 
     map_kind: tuple[int, ...] = (OUTDOOR, MIXED, OUTDOOR, INDOOR, OUTDOOR, INDOOR, OUTDOOR)
     size: tuple[int, ...] = (100, 150, 200, 200, 200, 200, 200)  # cells per side, paper
-    known_static: tuple[int, ...] = (0, 10, 10, 6, 10, 6, 8)
-    unknown_static: tuple[int, ...] = (0, 0, 10, 6, 10, 7, 16)
-    dynamic: tuple[int, ...] = (0, 0, 0, 0, 10, 13, 16)
+    known_static: tuple[int, ...] = (0, 10, 10, 6, 10, 6, 8)  # chosen (see above)
+    unknown_static: tuple[int, ...] = (0, 0, 10, 6, 10, 7, 16)  # chosen
+    dynamic: tuple[int, ...] = (0, 0, 0, 0, 10, 13, 16)  # chosen
     dynamic_speed_min: tuple[float, ...] = (0.3,) * NUM_STAGES  # m/s, DESIGN (training)
     dynamic_speed_max: tuple[float, ...] = (0.6,) * NUM_STAGES  # m/s, DESIGN (training)
     goal_distance_min: tuple[float, ...] = (2.0, 3.0, 4.0, 4.0, 4.0, 4.0, 4.0)  # m straight line, chosen

@@ -132,9 +132,10 @@ def test_a_robot_that_never_reaches_the_goal_times_out_and_one_that_drives_into_
 @pytest.mark.parametrize("name", ["dwa", "mppi", "teb"])
 def test_a_classic_planner_sees_the_known_map_and_the_scan_but_not_the_world(name):
     """A classic planner's action is a function of what a robot has (the scan, its pose, the known map
-    and the global plan), not of the true occupancy grid or the pedestrians' positions: in the traced
-    program of one `act`, the grid of every obstacle and the crowd's positions feed no operation, while
-    the scan and the known map's distance field do."""
+    and the global plan), not of the world: in the traced program of its `prepare` and one `act`, no
+    level field built from the true grid (the grid, its distance field and ray table, the geodesic to
+    the goal, the start scan, the spawn points) nor any of the crowd's state feeds an operation, while
+    the scan and the known grid do."""
     import jax.numpy as jnp
 
     policy = evaluate.load_policy(name, lambda agent: evaluate.env_for(agent, STEPS))
@@ -142,20 +143,25 @@ def test_a_classic_planner_sees_the_known_map_and_the_scan_but_not_the_world(nam
     params = scenarios.build_params(env, CROWD)
     obs, state = env.reset_on_level(jax.random.PRNGKey(0), params, jnp.int32(1))
     planner_state = jax.tree_util.tree_map(lambda x: x[0], policy.init(1))
-    ctx = policy.prepare(env, params)
+    world_fields = ("occupied", "distance", "ray_table", "goal_geodesic", "start_scan", "spawn_points")
+    levels = params.pool.levels
 
-    def act(occupied, crowd_position, scan, known_distance):
-        world = params._replace(pool=params.pool._replace(levels=params.pool.levels._replace(occupied=occupied)))
-        seen = state._replace(crowd=state.crowd._replace(position=crowd_position))
-        action, _ = policy.act(ctx._replace(known_distance=known_distance), planner_state,
-                               obs.at[:scan.shape[0]].set(scan), seen, world)
+    def act(world, crowd, scan, known):
+        seen_params = params._replace(pool=params.pool._replace(levels=levels._replace(known=known, **world)))
+        action, _ = policy.act(policy.prepare(env, seen_params), planner_state, obs.at[:scan.shape[0]].set(scan),
+                               state._replace(crowd=crowd), seen_params)
         return action
 
-    jaxpr = jax.make_jaxpr(act)(params.pool.levels.occupied, state.crowd.position, obs[:360], ctx.known_distance).jaxpr
+    world = {f: getattr(levels, f) for f in world_fields}
+    jaxpr = jax.make_jaxpr(act)(world, state.crowd, obs[:360], levels.known).jaxpr
     used = {id(v) for eqn in jaxpr.eqns for v in eqn.invars} | {id(v) for v in jaxpr.outvars}
-    occupied, crowd, scan, known = (id(v) in used for v in jaxpr.invars)
-    assert not occupied and not crowd
-    assert scan and known
+    leaves = [id(v) in used for v in jaxpr.invars]
+    n_world, n_crowd = len(world_fields), len(jax.tree_util.tree_leaves(state.crowd))
+    assert len(leaves) == n_world + n_crowd + 2
+    # (dict leaves come in sorted key order)
+    assert not any(leaves[:n_world]), [f for f, u in zip(sorted(world_fields), leaves) if u]
+    assert not any(leaves[n_world:n_world + n_crowd])
+    assert leaves[-2] and leaves[-1]  # the scan and the known grid
 
 
 @pytest.mark.xdist_group("evaluation")

@@ -161,6 +161,26 @@ def test_the_obstacle_sampler_places_as_many_obstacles_as_asked_no_larger_than_t
         assert (cells[:count] <= most).all(), (count, cells[:count])
 
 
+def test_grids_hold_the_stage_rows_obstacle_counts():
+    """The wiring between the stage table and the obstacle sampler (whose counts the test above checks):
+    an outdoor level's known layer is its border and the sampler's `known_static` obstacles, its occupied
+    layer adds the sampler's `unknown_static` ones, from the same keys."""
+    cfg = EnvConfig()
+    table = env_lib.stage_table(cfg)
+    for stage in (3, 7):
+        row = level_pool.stage_row(table, jnp.int32(stage))
+        assert int(row.map_kind) == OUTDOOR and int(row.known_static) > 3 and int(row.unknown_static) > 3
+        key = jax.random.PRNGKey(stage)
+        grids = maps.generate_grids(key, cfg.map, row)
+        _, k_known, k_unknown = jax.random.split(key, 3)
+        side = row.size.astype(jnp.float32) * cfg.map.resolution
+        known = maps._area_mask(cfg.map, row.size) | maps._static_obstacles(k_known, cfg.map, side,
+                                                                             row.known_static).any(0)
+        unknown = maps._static_obstacles(k_unknown, cfg.map, side, row.unknown_static).any(0)
+        np.testing.assert_array_equal(np.asarray(grids.known), np.asarray(known))
+        np.testing.assert_array_equal(np.asarray(grids.occupied), np.asarray(known | unknown))
+
+
 def test_batched_uniforms_are_the_separate_draws():
     """`draws.uniforms` relies on partitionable threefry (element i depends on the key and i only)."""
     keys = list(jax.random.split(jax.random.PRNGKey(3), 4))

@@ -299,6 +299,8 @@ def test_curriculum_steps_back_only_when_enabled():
     assert int(stage) == 3
     _, stage = _decide(curriculum.initial_state(), 1, 100, 0, step_back=True)
     assert int(stage) == 1
+    state, stage = _decide(curriculum.initial_state(), 3, 50, 0, step_back=True)  # half a sample: no decision
+    assert int(stage) == 3 and int(state.episodes) == 50
 
 
 def test_dense_and_conv_scan_encoders_compute_the_same_function():

@@ -93,6 +93,16 @@ def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_progr
     assert np.all(np.asarray(new.rollout.env_state.step)[0] == 0)
     np.testing.assert_array_equal(np.asarray(metrics["next_stage"])[1], [1, 1])
     assert tree_equal(_seed(new, 1), _seed(plain, 1)) and tree_equal(_seed(metrics, 1), _seed(plain_metrics, 1))
+    # Held in stage 3 (no decision), the round-robin refresh draws the current stage's levels, not the
+    # start stage's.
+    hold = new.hyper._replace(curriculum=new.hyper.curriculum._replace(
+        min_episodes=jnp.full_like(new.hyper.curriculum.min_episodes, 2**30)))
+    after, held = chunk(new._replace(env_params=new.env_params._replace(robot=state.env_params.robot), hyper=hold))
+    np.testing.assert_array_equal(np.asarray(held["next_stage"])[0], [3, 3])
+    assert int(after.env_params.pool.cursor[0]) == 2 * prog.cfg.curriculum.refresh_levels  # refreshed, not rebuilt
+    goals_before, goals_after = (np.asarray(t.env_params.pool.levels.goal)[0] for t in (new, after))
+    assert not np.array_equal(goals_before, goals_after)
+    assert np.all(np.asarray(after.env_params.pool.levels.stage)[0] == 3)
 
 
 # Every number the training state holds, changed: PPO, optimizer, curriculum, reward (its switches too),
@@ -119,6 +129,39 @@ OTHER_NUMBERS = [
 # Each of these number leaves changes (the episode length changes the pool reserve too); `eval_mode` is set
 # by the evaluation, not by a config.
 NOT_A_CONFIG_NUMBER = {".env_params.eval_mode"}
+# Settings the training chunk does not read at all (the run's bookkeeping, the initial draws): changed,
+# the chunk is the same program too.
+NOT_IN_THE_CHUNK = ["seed=4", "env.pool_seed=3", "network.initial_log_std=-1.0", "network.actor_init_scale=0.02",
+                    "network.critic_init_scale=0.5", "total_steps=99999", "checkpoint_every=3", "keep_checkpoints=2",
+                    "progress=log", "name=other", "runs_dir=elsewhere"]
+# Every other setting is compiled into the program, so changing it recompiles: array shapes and loop
+# lengths, and (config.py's docstring says so) a few numbers the program closes over. Listed so that a new
+# setting must be put in one of the classes: a number a user sweeps belongs in the state (OTHER_NUMBERS).
+SHAPES_AND_STRUCTURE = {
+    "agent", "env.agent", "env.stage", "preset", "resume", "init_from", "num_seeds", "num_envs", "updates_per_chunk",
+    "network.scan_groups", "network.scan_channels", "network.scan_features", "network.scan_encoder",
+    "network.joint_features", "network.lstm_size", "network.head_size", "ppo.rollout_steps", "ppo.epochs",
+    "ppo.num_minibatches", "ppo.anneal_learning_rate", "curriculum.refresh_levels", "env.pool_size",
+    "env.laser.num_beams", "env.laser.max_march_iters", "env.laser.max_range", "env.map.resolution", "env.map.size",
+    "env.map.max_static", "env.map.max_walls", "env.map.num_spawn_points", "env.map.num_clusters",
+    "env.map.max_generation_attempts", "env.crowd.max_dynamic", "env.crowd.stuck_steps", "env.robot.clearance_range",
+    "env.plan.max_points", "env.plan.num_waypoints", "env.plan.waypoint_spacing", "env.plan.search_window",
+    "env.plan.search_behind", "env.plan.replan_cells_per_step"}
+CLOSED_OVER_NUMBERS = {
+    "network.distance_scale", "ppo.normalize_advantages", "env.robot.radius", "env.map.obstacle_radius_min",
+    "env.map.obstacle_radius_max", "env.map.box_fraction", "env.map.wall_thickness", "env.map.door_width",
+    "env.map.wall_jitter", "env.map.room_min", "env.map.mixed_room_fraction", "env.map.spawn_margin",
+    "env.map.start_jitter", "env.map.spawn_clearance", "env.map.cluster_margin", "env.crowd.radius_min",
+    "env.crowd.radius_max", "env.crowd.relaxation_time", "env.crowd.agent_strength", "env.crowd.agent_range",
+    "env.crowd.wall_strength", "env.crowd.wall_range", "env.crowd.target_tolerance", "env.crowd.robot_clearance"}
+
+
+def test_every_setting_is_a_number_of_the_state_or_named_as_compiled_in():
+    keys = lambda args: {a.split("=", 1)[0] for a in args}  # noqa: E731
+    classes = [keys(OTHER_NUMBERS), keys(NOT_IN_THE_CHUNK), SHAPES_AND_STRUCTURE, CLOSED_OVER_NUMBERS]
+    every = {key for key, _, _ in cli.describe(TrainConfig)}
+    assert sum(map(len, classes)) == len(set().union(*classes))  # each setting in one class
+    assert set().union(*classes) == every, (every - set().union(*classes), set().union(*classes) - every)
 
 
 def _changed_numbers(a, b) -> set[str]:
@@ -130,9 +173,11 @@ def _changed_numbers(a, b) -> set[str]:
 
 def test_a_changed_number_reuses_the_compiled_chunk(tiny_program):
     """The training chunk reads the config's numbers from the state: a config that differs from TINY in
-    numbers of every kind lowers to the same program (so its run finds the chunk in the XLA cache)."""
+    numbers of every kind (and in every setting the chunk does not read) lowers to the same program (so its
+    run finds the chunk in the XLA cache)."""
     prog, state, chunk, _ = tiny_program
-    cfg = validate(cli.parse(TrainConfig, [*TINY, *OTHER_NUMBERS]).with_env_resolved(), jax.device_count())
+    cfg = validate(cli.parse(TrainConfig, [*TINY, *OTHER_NUMBERS, *NOT_IN_THE_CHUNK]).with_env_resolved(),
+                   jax.device_count())
     other_prog = trainer.make_program(cfg)
     init, numbers = trainer.init_program(other_prog)
     keys = jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS))
@@ -185,6 +230,29 @@ def test_a_complete_sample_without_success_keeps_the_stage(tiny_program):
     assert np.all(np.asarray(new.curriculum.episodes) == 0)  # the last update's sample was decided, restarted
     np.testing.assert_array_equal(np.asarray(metrics["next_stage"]), np.asarray(metrics["stage"]))
     assert np.all(np.asarray(new.env_params.stage) == 1)
+
+
+def test_a_decision_arms_only_episodes_that_start_after_it(tiny_program):
+    """The fair sample: at a decision only the environments whose episode starts right then are armed
+    (an episode already running would be counted with its head start, a bias towards long episodes).
+    Episodes of 6 steps against rollouts of 16 end mid-rollout, so some run across each decision."""
+    prog, state, chunk, _ = tiny_program
+    short = state._replace(
+        env_params=state.env_params._replace(max_steps=jnp.full_like(state.env_params.max_steps, 6)),
+        hyper=state.hyper._replace(curriculum=state.hyper.curriculum._replace(
+            min_episodes=jnp.full_like(state.hyper.curriculum.min_episodes, prog.cfg.num_envs))))
+    new, metrics = chunk(short)
+    assert np.all(np.asarray(metrics["sample_episodes"]) == prog.cfg.num_envs)  # a decision every update
+    start = np.asarray(new.rollout.start)
+    assert start.any() and not start.all()
+    np.testing.assert_array_equal(np.asarray(new.rollout.sample_armed), start)
+
+
+def test_training_starts_in_curriculum_start_stage():
+    cfg = validate(cli.parse(TrainConfig, [*TINY, "curriculum.start_stage=3"]).with_env_resolved(), jax.device_count())
+    state = trainer.make_init(trainer.make_program(cfg))(jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS)))
+    assert np.all(np.asarray(state.env_params.stage) == 3)
+    assert np.all(np.asarray(state.env_params.pool.levels.stage) == 3)
 
 
 def test_the_pool_refreshes_round_robin_and_never_under_a_running_episode(tiny_program):

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from holonav_jax import lidar, maps, planner
+from holonav_jax import lidar, maps, planner, robot
 from holonav_jax.env import EnvParams, EnvState, NavEnv
 
 PLAN_WINDOW = 64  # plan points ahead of the closest one that path costs look at (6.4 m at one per cell)
@@ -46,11 +46,14 @@ def prepare(env: NavEnv, params: EnvParams) -> Context:
 class LocalView(NamedTuple):
     hits: jax.Array  # f32[B, 2] scan end points in the world frame (far away where the beam hit nothing)
     plan: jax.Array  # f32[PLAN_WINDOW, 2] plan points from the closest one on (padded with the last)
-    local_goal: jax.Array  # f32[2] plan point `lookahead` m ahead (the goal when closer)
+    local_goal: jax.Array  # f32[2] plan point `lookahead` m ahead (the goal when closer; the last point
+    # traced while a re-plan is still being traced)
     goal: jax.Array  # f32[2]
 
 
 def local_view(env: NavEnv, params: EnvParams, state: EnvState, scan: jax.Array, lookahead: float) -> LocalView:
+    """What a classic planner sees at `state`: the scan's end points in the world frame, the next
+    PLAN_WINDOW plan points, the local goal `lookahead` m (plan arc length) ahead and the goal (all m)."""
     cfg = env.config
     pose = state.pose
     dx, dy = lidar.beam_directions(pose[2], cfg.laser.num_beams)
@@ -62,6 +65,10 @@ def local_view(env: NavEnv, params: EnvParams, state: EnvState, scan: jax.Array,
     idx = jnp.minimum(state.plan_index + jnp.arange(PLAN_WINDOW), last)
     goal = params.pool.levels.goal[state.level_id]
     sub = planner.subgoal(p.points, p.length, state.plan_index, lookahead, goal)
+    # While a re-plan is still being traced (its first step traces plan.replan_cells_per_step cells, 2.3 m
+    # along a row) less than `lookahead` may lie ahead: head for the last traced point, not the goal,
+    # which can be far away behind walls.
+    sub = jnp.where(p.tracing & jnp.all(sub == goal), p.points[last], sub)
     return LocalView(hits=hits, plan=p.points[idx], local_goal=sub, goal=goal)
 
 
@@ -70,7 +77,8 @@ def squared_distances(points: jax.Array, targets: jax.Array) -> jax.Array:
 
     x and y are taken apart on purpose: the same sum over a trailing axis of 2 of a [P, M, 2] difference
     gives the very same numbers but compiles on CPU to a loop ~25x slower (79 ms against 3 ms for DWA's
-    6400 arc points against 360 scan hits, two environments), which made the classic planners' run time.
+    6400 arc points against 360 scan hits, two environments; 6,888 with the zero samples added since),
+    which made the classic planners' run time.
     """
     dx = points[:, 0, None] - targets[None, :, 0]
     dy = points[:, 1, None] - targets[None, :, 1]
@@ -103,7 +111,7 @@ def arcs(pose: jax.Array, v: jax.Array, w: jax.Array, times: jax.Array) -> jax.A
     th0 = pose[2]
     t = times
     v, w = v[..., None], w[..., None]
-    turning = jnp.abs(w) > 1e-6
+    turning = jnp.abs(w * t) > robot.STRAIGHT_TURN_RAD  # the chord below: no float32 cancellation near straight
     w_safe = jnp.where(turning, w, 1.0)
     th = th0 + w * t
     x = jnp.where(turning, v / w_safe * (jnp.sin(th) - jnp.sin(th0)), v * t * jnp.cos(th0 + 0.5 * w * t))

@@ -18,10 +18,13 @@ illegal. The lowest legal cost wins; when none is legal the robot turns in place
 
 Differences from ROS, on purpose: path and goal distances are Euclidean (to the plan points ahead and
 to the local goal) instead of ROS's 4-connected wavefronts over the local costmap; the local obstacle
-layer is the current scan's hit points plus the known map (no persistence); the oscillation, goal-front,
-and twirling critics are left out; goal-front and alignment are switched off within
-`nose_off_distance` of the goal (ROS switches alignment off close to the goal). Costs in ROS are
-cells x bias x resolution = bias x metres, so the ROS weights carry over unchanged.
+layer is the current scan's hit points plus the known map (no persistence); the oscillation and
+twirling critics are left out; the goal-front critic pulls the nose to the local goal itself (ROS moves
+that target `forward_point_distance` further along the robot-to-goal direction); goal-front and
+alignment are switched off within `nose_off_distance` of the goal (ROS switches alignment off close to
+the goal). Costs in ROS are cells x bias x resolution = bias x metres, so the ROS weights carry over
+unchanged. The robot's limits, radius and control period are read from `env.config.robot` when the
+planner is made (the evaluation's params hold the same numbers).
 """
 
 from __future__ import annotations

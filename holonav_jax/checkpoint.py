@@ -26,6 +26,8 @@ class CheckpointError(RuntimeError):
 
 
 class Store:
+    """The run's orbax checkpoints in `directory`, one per saved update number, the last `keep` kept."""
+
     def __init__(self, directory: Path, keep: int):
         self.directory = Path(directory).absolute()
         self._manager: ocp.CheckpointManager | None = None
@@ -40,10 +42,12 @@ class Store:
         return self._manager
 
     def save(self, step: int, state: Any) -> None:
+        """Save `state` as update `step` and wait until it is on disk (written atomically by orbax)."""
         self.manager.save(step, args=ocp.args.StandardSave(state))
         self.manager.wait_until_finished()
 
     def latest_step(self) -> int | None:
+        """The update number of the newest complete checkpoint, None when there is none."""
         if not self.directory.is_dir():
             return None
         return self.manager.latest_step()

@@ -44,6 +44,7 @@ class CurriculumState(NamedTuple):
 
 
 def initial_state() -> CurriculumState:
+    """No episode of the sample counted yet."""
     return CurriculumState(episodes=jnp.int32(0), successes=jnp.int32(0))
 
 

@@ -80,6 +80,8 @@ class Box(NamedTuple):
 
 
 def stage_table(cfg: EnvConfig) -> maps.StageRow:
+    """`cfg.stages` as arrays: a StageRow whose fields are [7] (one entry per stage; counts, kinds and
+    sizes int32, speeds m/s and distances m float32)."""
     st = cfg.stages
     ints = {"map_kind", "size", "known_static", "unknown_static", "dynamic"}
     return maps.StageRow(**{f: jnp.asarray(getattr(st, f), jnp.int32 if f in ints else jnp.float32)
@@ -106,6 +108,7 @@ def _walled(grid: np.ndarray) -> np.ndarray:
 
 
 def select_tree(pred: jax.Array, on_true, on_false):
+    """Leaf by leaf `on_true` where the (broadcast) bool `pred` holds, else `on_false` (same structures)."""
     return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
 
 
@@ -180,6 +183,9 @@ class NavEnv:
                          eval_mode=jnp.asarray(False), pool=None)
 
     def observation_space(self, params: EnvParams) -> Box:
+        """Bounds of the observation vector: the scan in m (0..laser.max_range), distances in m to the goal,
+        subgoal and waypoints (0..the map's diagonal), bearings in rad (-pi..pi), the plan's length in m
+        (0..plan.max_points diagonal cells)."""
         cfg = self.config
         n = observations.size(cfg.agent, cfg.laser.num_beams, cfg.plan.num_waypoints)
         low, high = np.zeros(n, np.float32), np.zeros(n, np.float32)

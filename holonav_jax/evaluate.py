@@ -197,6 +197,11 @@ def _differences(trained: Any, evaluated: Any, prefix: str) -> list[str]:
 
 
 def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
+    """The planner `name` (a classic one, `runs/<name>` or `runs/<name>@<seed>`) as a Policy, with
+    `env_for_agent(agent)` the evaluation's environment for an agent; a classic planner is cached per
+    (name, environment), so its compiled rollout is reused. A run's network is restored from its latest
+    checkpoint. UsageError if the run cannot be read, differs in the settings its policy depends on, or
+    has no loadable checkpoint."""
     import jax
     import jax.numpy as jnp
 
@@ -515,6 +520,8 @@ def _asymmetric(row: dict) -> bool:
 
 
 def bar_charts(out: Path, rows: list[dict], planners: list[str], scenario_names: list[str]) -> None:
+    """`out/bars_<metric>.png` for every metric: one group of bars per scenario, one bar per planner, with
+    the 95 % interval of `rows` (results.csv's rows) as error bars."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -763,6 +770,7 @@ def map_settings(cfg: EvalConfig) -> scenarios_lib.MapScenarioSettings:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line: exit status 0 when done (or after --help), 2 on bad input (the message names it)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if any(a in ("-h", "--help", "help") for a in argv):
         print(__doc__.strip())

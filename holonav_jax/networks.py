@@ -119,11 +119,13 @@ class ActorCritic(nn.Module):
 
 
 def initial_carry(config: NetworkConfig, batch_shape: tuple[int, ...]) -> LSTMCarry:
+    """The LSTM's (cell, hidden) state at an episode start: zeros, f32[*batch_shape, lstm_size] each."""
     zeros = jnp.zeros((*batch_shape, config.lstm_size), jnp.float32)
     return zeros, zeros
 
 
 def make_network(config: NetworkConfig, env_config) -> ActorCritic:
+    """The actor-critic for the agent of `env_config` (its observation layout, beams and waypoints)."""
     return ActorCritic(config=config, agent=env_config.agent, num_beams=env_config.laser.num_beams,
                        num_waypoints=env_config.plan.num_waypoints, max_range=env_config.laser.max_range)
 
@@ -135,6 +137,7 @@ def gaussian_log_prob(x: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.
 
 
 def gaussian_entropy(log_std: jax.Array) -> jax.Array:
+    """Entropy (nats) of a diagonal Gaussian with `log_std` [..., A], summed over the A action dimensions."""
     return jnp.sum(log_std + 0.5 * jnp.log(2 * jnp.pi * jnp.e), axis=-1)
 
 

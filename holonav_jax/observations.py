@@ -44,7 +44,7 @@ class PlanFeatures(NamedTuple):
     plan_length: jax.Array  # f32 metres of plan left
 
 
-def layout(agent: int, num_beams: int, num_waypoints: int = 50) -> dict[str, slice]:
+def layout(agent: int, num_beams: int, num_waypoints: int) -> dict[str, slice]:
     """Index slice of every block of `agent`'s observation."""
     out, start = {}, 0
     for name, size in LAYOUTS[agent]:
@@ -54,7 +54,8 @@ def layout(agent: int, num_beams: int, num_waypoints: int = 50) -> dict[str, sli
     return out
 
 
-def size(agent: int, num_beams: int, num_waypoints: int = 50) -> int:
+def size(agent: int, num_beams: int, num_waypoints: int) -> int:
+    """Length of agent `agent`'s observation vector."""
     return max(s.stop for s in layout(agent, num_beams, num_waypoints).values())
 
 

@@ -81,6 +81,8 @@ def env_keys(key: jax.Array, env_ids: jax.Array) -> jax.Array:
 
 def initial_rollout_state(env: NavEnv, env_params: EnvParams, net_config, key: jax.Array,
                           env_ids: jax.Array) -> RolloutState:
+    """Fresh environments `env_ids` (int32[N], their reset keys folded from `key`), each at an episode
+    start, with zero LSTM carries and an armed curriculum sample."""
     obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(env_keys(key, env_ids), env_params)
     return RolloutState(env_state=env_state, obs=obs, start=jnp.ones(env_ids.shape, bool),
                         carry=networks.initial_carry(net_config, env_ids.shape),

@@ -225,7 +225,12 @@ def episode_levels(scenario: Scenario, episodes: int) -> jax.Array:
     return jnp.arange(episodes, dtype=jnp.int32) % scenario.num_maps
 
 
+# Offsets a scenario's episode seeds from its map seed, so the two streams never share a key (a prime, no
+# other meaning; changing it changes every evaluation episode).
+EPISODE_SEED_OFFSET = 7919
+
+
 def episode_keys(scenario: Scenario, episodes: int) -> jax.Array:
     """The shared per-episode seeds (crowd spawn and motion), the same for every planner."""
-    base = jax.random.PRNGKey(scenario.seed + 7919)
+    base = jax.random.PRNGKey(scenario.seed + EPISODE_SEED_OFFSET)
     return jax.vmap(lambda e: jax.random.fold_in(base, e))(jnp.arange(episodes))

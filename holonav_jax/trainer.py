@@ -59,6 +59,8 @@ class Program(NamedTuple):
 
 
 def make_program(cfg: TrainConfig) -> Program:
+    """What the compiled programs of `cfg` close over: the environment, network, optimizer and device mesh
+    (everything else of `cfg` reaches them as numbers of the state, `init_numbers`)."""
     env = NavEnv(cfg.resolved_env())
     network = networks.make_network(cfg.network, env.config)
     optimizer = ppo.make_optimizer(cfg.ppo, cfg.num_updates)

@@ -3,6 +3,10 @@
 `LocalView` is one environment's view at one step: the scan's hit points in the world frame (the local
 obstacle layer), a lookup of the known map's distance field, the global plan window ahead of the robot
 and the local goal on it. `obstacle_distance` gives the clearance of any set of points against both.
+
+Every planner reads the robot's limits, radius and control period from `env.config.robot` when it is
+made, not from the params the environment steps with: an evaluation builds its params from that config,
+so the two agree; params with other robot numbers need planners made from a config that holds them.
 """
 
 from __future__ import annotations

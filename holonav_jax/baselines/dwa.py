@@ -23,8 +23,7 @@ twirling critics are left out; the goal-front critic pulls the nose to the local
 that target `forward_point_distance` further along the robot-to-goal direction); goal-front and
 alignment are switched off within `nose_off_distance` of the goal (ROS switches alignment off close to
 the goal). Costs in ROS are cells x bias x resolution = bias x metres, so the ROS weights carry over
-unchanged. The robot's limits, radius and control period are read from `env.config.robot` when the
-planner is made (the evaluation's params hold the same numbers).
+unchanged. (The robot's numbers come from `env.config.robot`, see `common`.)
 """
 
 from __future__ import annotations

@@ -75,7 +75,15 @@ class TEBConfig:
     weight_acc_lim_theta: float = 1.0
     weight_obstacle: float = 50.0
     weight_inflation: float = 0.1
-    damping: float = 1e-2  # initial LM damping (relative to diag(J^T J)); x3 on a rejected step, /3 accepted
+    damping: float = 1e-2  # initial LM damping (relative to diag(J^T J))
+    damping_factor: float = 3.0  # LM damping x this on a rejected step, / this on an accepted one, chosen
+    # log s: the band's time intervals are kept within [e^log_interval_min, e^log_interval_max] = [6.7 ms,
+    # 2.7 s], chosen
+    log_interval_min: float = -5.0
+    log_interval_max: float = 1.0
+    warm_start_distance: float = 1.0  # m: the last band warm-starts only if it ended this near the new goal
+    # 1/m, sharpness of the smooth sign of a chord's forward motion (TEB's fast_sigmoid-like; ~1 cm scale)
+    forward_sign_sharpness: float = 100.0
 
 
 class TEBState(NamedTuple):
@@ -145,7 +153,7 @@ def make(env: NavEnv, cfg: TEBConfig = TEBConfig()):
         nh = (c[:-1] + c[1:]) * chord[:, 1] - (s[:-1] + s[1:]) * chord[:, 0]
         forward = chord[:, 0] * c[:-1] + chord[:, 1] * s[:-1]
         dist = jnp.sqrt(jnp.sum(chord**2, axis=-1) + 1e-9)
-        v = jnp.tanh(100.0 * forward) * dist / dts
+        v = jnp.tanh(cfg.forward_sign_sharpness * forward) * dist / dts
         w = robot_lib.wrap_angle(th[1:] - th[:-1]) / dts
         v_all = jnp.concatenate([v0[None], v])
         w_all = jnp.concatenate([w0[None], w])
@@ -177,11 +185,12 @@ def make(env: NavEnv, cfg: TEBConfig = TEBConfig()):
             jtj = jac.T @ jac
             lhs = jtj + mu * jnp.diag(jnp.diag(jtj)) + 1e-6 * jnp.eye(z.shape[0])
             candidate = z - jnp.linalg.solve(lhs, jac.T @ r)
-            candidate = candidate.at[n_pose:].set(jnp.clip(candidate[n_pose:], -5.0, 1.0))
+            candidate = candidate.at[n_pose:].set(jnp.clip(candidate[n_pose:], cfg.log_interval_min,
+                                                                 cfg.log_interval_max))
             new_cost = jnp.sum(f(candidate) ** 2)
             better = jnp.isfinite(new_cost) & (new_cost < cost)
             return (jnp.where(better, candidate, z), jnp.where(better, new_cost, cost),
-                    jnp.where(better, mu / 3.0, mu * 3.0)), None
+                    jnp.where(better, mu / cfg.damping_factor, mu * cfg.damping_factor)), None
 
         cost0 = jnp.sum(f(z) ** 2)
         (z, cost, _), _ = jax.lax.scan(step, (z, cost0, jnp.float32(cfg.damping)), None, length=cfg.iterations)
@@ -231,7 +240,7 @@ def make(env: NavEnv, cfg: TEBConfig = TEBConfig()):
         # Warm start: the previous band without the poses the robot has passed, resampled to N poses.
         warm_pts = jnp.concatenate([st.band[:, :2], end[None, :2]], axis=0)
         kept_band, kept_dt = band_along(pose, warm_pts, end, 0.0)
-        warm_ok = st.valid & (jnp.linalg.norm(st.band[-1, :2] - end[:2]) < 1.0)
+        warm_ok = st.valid & (jnp.linalg.norm(st.band[-1, :2] - end[:2]) < cfg.warm_start_distance)
         warm_band = jnp.where(warm_ok, kept_band, centre_band)
         warm_dt = jnp.where(warm_ok, kept_dt, centre_dt)
         bands = jnp.concatenate([warm_band[None], fresh[0]], axis=0)

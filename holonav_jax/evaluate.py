@@ -86,8 +86,23 @@ STAGING_PREFIX = ".evaluate-"
 # robot.STRAIGHT_TURN_RAD (rad per step), recorded since 2026-12-17 (experiments/eval_straight_threshold.py
 # changes it); folders written before it was recorded all ran on the step fixed that day, with this value.
 STRAIGHT_TURN_RAD_UNRECORDED = 1e-3
-CLASSIC = ("dwa", "dwa_ros", "mppi", "teb")
-LABELS = {"dwa": "DWA", "dwa_ros": "DWA (ROS defaults)", "mppi": "MPPI (MPC)", "teb": "TEB-like (JAX)"}
+
+
+def _classic(module: str, preset: str | None = None) -> Callable[[Any], tuple]:
+    """env -> (prepare, init, act) of `holonav_jax.baselines.<module>` (imported when first made)."""
+    def make(env):
+        import importlib
+
+        planner = importlib.import_module(f"holonav_jax.baselines.{module}")
+        return planner.make(env, planner.PRESETS[preset]) if preset else planner.make(env)
+    return make
+
+
+# The classic planners by name: (label in tables and figures, maker). A new planner is one entry here.
+CLASSIC_PLANNERS = {"dwa": ("DWA", _classic("dwa", "arena")), "dwa_ros": ("DWA (ROS defaults)", _classic("dwa", "ros")),
+                    "mppi": ("MPPI (MPC)", _classic("mppi")), "teb": ("TEB-like (JAX)", _classic("teb"))}
+CLASSIC = tuple(CLASSIC_PLANNERS)
+LABELS = {name: label for name, (label, _) in CLASSIC_PLANNERS.items()}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,16 +220,11 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
     import jax
     import jax.numpy as jnp
 
-    from holonav_jax.baselines import dwa, mppi, teb
-
     if name in CLASSIC:
         env = env_for_agent(2)
         if (name, env) not in _CLASSIC_CACHE:  # the same object again: its compiled rollout is reused
-            makers = {"dwa": lambda: dwa.make(env, dwa.PRESETS["arena"]),
-                      "dwa_ros": lambda: dwa.make(env, dwa.PRESETS["ros"]),
-                      "mppi": lambda: mppi.make(env), "teb": lambda: teb.make(env)}
-            parts = makers[name]()
-            _CLASSIC_CACHE[(name, env)] = Policy(LABELS[name], 2, *parts)
+            label, make = CLASSIC_PLANNERS[name]
+            _CLASSIC_CACHE[(name, env)] = Policy(label, 2, *make(env))
         return _CLASSIC_CACHE[(name, env)]
 
     from holonav_jax import checkpoint, networks, trainer

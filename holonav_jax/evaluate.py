@@ -8,9 +8,11 @@ limit with at most `max_collisions` collisions.
 
 Writes into `out` (default `eval_results/`): `results.csv` (planner, scenario, metric, mean, 95 %
 interval, episodes), `episodes.csv` (every metric of every episode), `results.md` (one table per
-scenario, like the paper's), `bars_<metric>.png`, and
-`trajectories_<scenario>.png` (the first episode of every planner on the scenario's first map: robot
-poses with time stamps, obstacle tracks with start and end times).
+scenario, like the paper's), `eval_config.yaml` (the settings, which `experiments/merge_eval.py` and
+`paired_eval.py` compare), `bars_<metric>.png`, and `trajectories_<scenario>.png` (the first episode of
+every planner on the scenario's first map: robot poses with time stamps, obstacle tracks with start and
+end times). `min_clearance` is measured from the robot's centre (its radius is 0.3 m: below that is
+contact; negative where a pedestrian's disc covers the centre).
 
 An `out` that holds an earlier evaluation's results is refused (exit 2, nothing runs) unless
 `overwrite=true`. Everything is written to a hidden folder inside `out` first and moved into place when
@@ -691,7 +693,8 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
         (staging / "results.md").write_text(markdown(rows, labels, [s.name for s in scenario_list],
                                                      {s.name: s.description for s in scenario_list}))
         bar_charts(staging, rows, labels, [s.name for s in scenario_list])
-    log(f"[evaluate] wrote {out / 'results.csv'}, episodes.csv, results.md, bars_*.png, trajectories_*.png")
+    log(f"[evaluate] wrote {out / 'results.csv'}, episodes.csv, results.md, eval_config.yaml, bars_*.png, "
+        "trajectories_*.png")
     return rows
 
 

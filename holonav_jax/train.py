@@ -71,8 +71,11 @@ METRIC_COLUMNS = (
 
 def usage() -> str:
     lines = [__doc__.strip(), "", "Keys (key=value; lists as [a,b]):"]
+    derived = {"env.agent": "(not a key: set by agent=)", "env.stage": "(not a key: set by curriculum.start_stage=)"}
     for key, kind, default in cli.describe(TrainConfig):
-        lines.append(f"  {key:<40} {kind:<6} {default!r}")
+        lines.append(f"  {key:<40} {kind:<6} {derived.get(key, repr(default))}")
+    lines.append("\ntotal_steps is rounded up to whole chunks (updates_per_chunk x num_envs x ppo.rollout_steps "
+                 "steps); num_envs must divide by the device count x ppo.num_minibatches.")
     lines.append(f"\nPresets (preset=NAME sets these defaults): {PRESETS}")
     return "\n".join(lines)
 
@@ -90,6 +93,9 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
         run_dir = Path(pairs["resume"])
         if not (run_dir / CONFIG_FILE).is_file():
             raise UsageError(f"resume: {run_dir} is not a run folder (no {CONFIG_FILE})")
+        if not saved_checkpoints(run_dir):  # checked before anything (the lock file too) is written there
+            raise UsageError(f"resume: no checkpoint in {run_dir / CHECKPOINT_DIR}: the run stopped before it "
+                             f"could save, or the folder holds a run's logs only; there is nothing to continue")
         extra = sorted(set(pairs) - set(RESUME_KEYS))
         if extra:
             raise UsageError(f"{extra[0]}: cannot change when resuming (only {', '.join(RESUME_KEYS[:-1])} can)")
@@ -396,6 +402,11 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, hel
     from holonav_jax import checkpoint, trainer
 
     primary = jax.process_index() == 0  # writes the run folder's files (every process saves checkpoints)
+    planned = cfg.num_updates * cfg.steps_per_update
+    if planned != cfg.total_steps and primary:
+        print(f"[train] note: total_steps {cfg.total_steps:,} is rounded up to {planned:,}, whole chunks of "
+              f"updates_per_chunk x num_envs x ppo.rollout_steps = {cfg.updates_per_chunk * cfg.steps_per_update:,} "
+              "steps", flush=True)
     if resuming and primary:  # before anything reads or trims the folder's files
         try:
             held.enter_context(hold_run_folder(run_dir))
@@ -411,11 +422,7 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, hel
         try:
             state = store.restore_latest(abstract, trainer.state_shardings(prog, abstract))
         except checkpoint.CheckpointError as err:
-            hint = ""
-            if store.latest_step() is None:
-                hint = (f" (the run stopped before it could save; {run_dir} holds nothing to continue: remove it "
-                        "to start again)")
-            print(f"error: resume: {err}{hint}", file=sys.stderr)
+            print(f"error: resume: {err}", file=sys.stderr)
             return 2
         done_updates = int(np.asarray(state.update).max())
         if primary:

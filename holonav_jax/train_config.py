@@ -82,7 +82,7 @@ class TrainConfig:
     agent: int = 1  # paper Table I
     seed: int = 0
     num_seeds: int = 1  # independent seeds trained side by side in one program (vmap)
-    total_steps: int = 30_000_000  # environment steps per seed (paper: ~30 M)
+    total_steps: int = 30_000_000  # environment steps per seed (paper: ~30 M), rounded up to whole chunks
     num_envs: int = 512  # environments per seed, split over all devices
     updates_per_chunk: int = 8  # K: PPO updates in one jitted lax.scan between host-side logging
     checkpoint_every: int = 5  # chunks between checkpoints (also saved at the end and on Ctrl-C)

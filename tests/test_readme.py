@@ -1,13 +1,17 @@
-"""The README's links and the repository paths it names point at things that exist: every `(#anchor)` at a
-heading (GitHub's anchor rule), every relative link and image at a file, and every `docs/`, `experiments/`,
-`tests/` or `holonav_jax/` path written out in full (no `{a,b}`, `*` or `<name>` patterns) at a file or
-folder of the checkout."""
+"""The README's links and the repository paths it names point at things that exist, and so do those of the
+result documents it links to (docs/results_*.md): every `(#anchor)` and `(file.md#anchor)` at a heading
+(GitHub's anchor rule), every relative link and image at a file (relative to the document), and every
+`docs/`, `experiments/`, `tests/` or `holonav_jax/` path written out in full (no `{a,b}`, `*` or `<name>`
+patterns) at a file or folder of the checkout."""
 
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
+DOCUMENTS = ["README.md", "docs/results_training.md", "docs/results_evaluation.md"]
 # paths the README names as lost on purpose (it says so beside them)
 NAMED_AS_MISSING = {"docs/runs/agent3_30M_seed0"}
 
@@ -46,26 +50,35 @@ def test_the_anchor_rule_on_hand_written_headings():
     assert heading_anchors("# A\n## B c\n```\n## not a heading\n```\n## B c\n") == {"a", "b-c", "b-c-1"}
 
 
-def test_every_internal_link_points_at_a_heading():
-    anchors = heading_anchors(README)
-    links = re.findall(r"\]\(#([^)]+)\)", README)
-    assert links, "the README has a contents list"
-    assert sorted(set(links) - anchors) == []
+def test_every_link_to_a_heading_points_at_one():
+    anchors = {doc: heading_anchors((ROOT / doc).read_text()) for doc in DOCUMENTS}
+    assert re.findall(r"\]\(#([^)]+)\)", README), "the README has a contents list"
+    broken = []
+    for doc in DOCUMENTS:
+        for target, anchor in re.findall(r"\]\(([^)#\s]*)#([^)\s]+)\)", (ROOT / doc).read_text()):
+            linked = str(((ROOT / doc).parent / target).resolve().relative_to(ROOT)) if target else doc
+            if linked not in anchors or anchor not in anchors[linked]:
+                broken.append((doc, target, anchor))
+    assert broken == []
 
 
-def test_every_relative_link_and_image_exists():
-    targets = [t for t in re.findall(r"\]\(([^)#]+)\)", README) if not t.startswith(("http://", "https://"))]
+@pytest.mark.parametrize("doc", DOCUMENTS)
+def test_every_relative_link_and_image_exists(doc):
+    text = (ROOT / doc).read_text()
+    targets = [t for t in re.findall(r"\]\(([^)#]+)\)", text) if not t.startswith(("http://", "https://"))]
     assert targets
-    assert [t for t in targets if not (ROOT / t).exists()] == []
+    assert [t for t in targets if not ((ROOT / doc).parent / t).exists()] == []
 
 
-def test_every_named_repository_path_exists():
-    paths = {p.rstrip(".,;:") for p in
-             re.findall(r"(?<![\w/.])((?:docs|experiments|tests|holonav_jax)/[\w./{},*<>-]+)", README)}
+@pytest.mark.parametrize("doc", DOCUMENTS)
+def test_every_named_repository_path_exists(doc):
+    text = (ROOT / doc).read_text()
+    named = re.findall(r"(?<![\w/.])((?:docs|experiments|tests|holonav_jax)/[\w./{},*<>-]+)", text)
+    paths = {p.rstrip(".,;:") for p in named}
     concrete = {p for p in paths if not any(c in p for c in "{}*<>")}
-    assert len(concrete) > 50
+    assert len(concrete) > 10
     missing = sorted(p for p in concrete if not (ROOT / p).exists())
-    assert missing == sorted(NAMED_AS_MISSING)
+    assert set(missing) <= NAMED_AS_MISSING
 
 
 def test_the_ppo_defaults_the_readme_states_are_the_configs():

@@ -606,6 +606,12 @@ def test_help_lists_every_key_with_its_default(capsys):
 def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert train.main([f"resume={tmp_path / 'nothing'}"]) == 2
     assert "not a run folder" in capsys.readouterr().err
+    logs_only = tmp_path / "logs"  # a run's logs without its checkpoints (docs/runs/<name>)
+    logs_only.mkdir()
+    (logs_only / train.CONFIG_FILE).write_text(cli.to_yaml(TrainConfig().with_env_resolved()))
+    assert train.main([f"resume={logs_only}"]) == 2
+    assert f"resume: no checkpoint in {logs_only / train.CHECKPOINT_DIR}" in capsys.readouterr().err
+    assert [p.name for p in logs_only.iterdir()] == [train.CONFIG_FILE]  # not even the lock file was written
 
 
 # ------------------------------------------------------------------------------------------ CLI end to end

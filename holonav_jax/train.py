@@ -536,8 +536,9 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
             raise checkpoint.CheckpointError(f"no checkpoint in {source / CHECKPOINT_DIR}")
         restored = source_store.restore(step, abstract, trainer.state_shardings(prog, abstract))
     except checkpoint.CheckpointError as err:
+        misfit = step is not None and step in saved_checkpoints(source)  # there, but not of this shape
         hint = (f" (settings changed from {source}: {', '.join(changed)}; one that changes a shape cannot)"
-                if changed else "")
+                if changed and misfit else "")
         print(f"error: init_from: {err}{hint}", file=sys.stderr)
         return None
     finally:

@@ -989,8 +989,10 @@ def test_init_from_something_that_is_not_a_checkpoint(cli_runs, tmp_path, capsys
     root, _ = cli_runs
     assert train.main([f"init_from={tmp_path / 'nothing'}", f"runs_dir={tmp_path}", "name=x"]) == 2
     assert "neither a run folder" in capsys.readouterr().err
-    assert train.main([f"init_from={root / 'straight' / 'checkpoints' / '99'}", f"runs_dir={tmp_path}", "name=x"]) == 2
-    assert "no checkpoint 99" in capsys.readouterr().err
+    assert train.main([f"init_from={root / 'straight' / 'checkpoints' / '99'}", f"runs_dir={tmp_path}", "name=x",
+                       "ppo.learning_rate=1e-3"]) == 2
+    err = capsys.readouterr().err
+    assert "no checkpoint 99" in err and "changes a shape" not in err  # missing, not a misfit: no hint about shapes
     assert list(tmp_path.iterdir()) == []
 
 

@@ -213,15 +213,21 @@ def test_adopting_a_configs_numbers_keeps_everything_learnt_or_drawn(tiny_progra
     assert not tree_equal(adopted.env_params.reward, trained.env_params.reward)
 
 
+def _short_episodes_one_per_env(prog, state, steps: int):
+    """`state` with episodes cut to `steps` steps and a curriculum sample of one episode per environment
+    (both numbers of the state, so the same program)."""
+    return state._replace(
+        env_params=state.env_params._replace(max_steps=jnp.full_like(state.env_params.max_steps, steps)),
+        hyper=state.hyper._replace(curriculum=state.hyper.curriculum._replace(
+            min_episodes=jnp.full_like(state.hyper.curriculum.min_episodes, prog.cfg.num_envs))))
+
+
 def test_a_complete_sample_without_success_keeps_the_stage(tiny_program):
     """Episodes cut to 4 steps, which time out before any goal, and a sample of one episode per
     environment (both numbers of the state, so the same program): every update completes a sample
     with no success, a decision is made, and the stage stays."""
     prog, state, chunk, _ = tiny_program
-    short = state._replace(
-        env_params=state.env_params._replace(max_steps=jnp.full_like(state.env_params.max_steps, 4)),
-        hyper=state.hyper._replace(curriculum=state.hyper.curriculum._replace(
-            min_episodes=jnp.full_like(state.hyper.curriculum.min_episodes, prog.cfg.num_envs))))
+    short = _short_episodes_one_per_env(prog, state, 4)
     new, metrics = chunk(short)
     assert np.all(np.asarray(metrics["episodes"]) >= prog.cfg.num_envs)
     assert np.all(np.asarray(metrics["successes"]) == 0)
@@ -237,10 +243,7 @@ def test_a_decision_arms_only_episodes_that_start_after_it(tiny_program):
     (an episode already running would be counted with its head start, a bias towards long episodes).
     Episodes of 6 steps against rollouts of 16 end mid-rollout, so some run across each decision."""
     prog, state, chunk, _ = tiny_program
-    short = state._replace(
-        env_params=state.env_params._replace(max_steps=jnp.full_like(state.env_params.max_steps, 6)),
-        hyper=state.hyper._replace(curriculum=state.hyper.curriculum._replace(
-            min_episodes=jnp.full_like(state.hyper.curriculum.min_episodes, prog.cfg.num_envs))))
+    short = _short_episodes_one_per_env(prog, state, 6)
     new, metrics = chunk(short)
     assert np.all(np.asarray(metrics["sample_episodes"]) == prog.cfg.num_envs)  # a decision every update
     start = np.asarray(new.rollout.start)

@@ -93,9 +93,6 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
         run_dir = Path(pairs["resume"])
         if not (run_dir / CONFIG_FILE).is_file():
             raise UsageError(f"resume: {run_dir} is not a run folder (no {CONFIG_FILE})")
-        if not saved_checkpoints(run_dir):  # checked before anything (the lock file too) is written there
-            raise UsageError(f"resume: no checkpoint in {run_dir / CHECKPOINT_DIR}: the run stopped before it "
-                             f"could save, or the folder holds a run's logs only; there is nothing to continue")
         extra = sorted(set(pairs) - set(RESUME_KEYS))
         if extra:
             raise UsageError(f"{extra[0]}: cannot change when resuming (only {', '.join(RESUME_KEYS[:-1])} can)")
@@ -407,6 +404,10 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, hel
         print(f"[train] note: total_steps {cfg.total_steps:,} is rounded up to {planned:,}, whole chunks of "
               f"updates_per_chunk x num_envs x ppo.rollout_steps = {cfg.updates_per_chunk * cfg.steps_per_update:,} "
               "steps", flush=True)
+    if resuming and not saved_checkpoints(run_dir):  # before anything (the lock file too) is written there
+        print(f"error: resume: no checkpoint in {run_dir / CHECKPOINT_DIR}: the run stopped before it could save, "
+              "or the folder holds a run's logs only; there is nothing to continue", file=sys.stderr)
+        return 2
     if resuming and primary:  # before anything reads or trims the folder's files
         try:
             held.enter_context(hold_run_folder(run_dir))

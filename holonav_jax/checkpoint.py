@@ -52,15 +52,21 @@ class Store:
             return None
         return self.manager.latest_step()
 
-    def restore_latest(self, abstract_state: Any, shardings: Any) -> Any:
-        """The latest checkpoint restored into the structure, dtypes and shardings of `abstract_state`."""
+    def restore_latest(self, abstract_state: Any, shardings: Any, lacking: dict[str, Any] | None = None) -> Any:
+        """The latest checkpoint restored into the structure, dtypes and shardings of `abstract_state`
+        (`lacking` as for `restore`)."""
         step = self.latest_step()
         if step is None:
             raise CheckpointError(f"no checkpoint in {self.directory}")
-        return self.restore(step, abstract_state, shardings)
+        return self.restore(step, abstract_state, shardings, lacking)
 
-    def restore(self, step: int, abstract_state: Any, shardings: Any) -> Any:
-        """Checkpoint `step` restored into the structure, dtypes and shardings of `abstract_state`."""
+    def restore(self, step: int, abstract_state: Any, shardings: Any, lacking: dict[str, Any] | None = None) -> Any:
+        """Checkpoint `step` restored into the structure, dtypes and shardings of `abstract_state`.
+
+        `lacking` (dotted leaf name -> array of that leaf's shape and dtype) holds values for leaves that
+        a checkpoint written by older code may lack (numbers that joined the state since, which that code
+        compiled in from the same config): such a checkpoint is restored with them filled in. A checkpoint
+        that lacks any other leaf, or holds one `abstract_state` has not, cannot be restored."""
         if not self.directory.is_dir() or step not in self.manager.all_steps():
             kept = sorted(self.manager.all_steps()) if self.directory.is_dir() else []
             raise CheckpointError(f"no checkpoint {step} in {self.directory} (kept: {kept or 'none'})")
@@ -75,13 +81,50 @@ class Store:
         try:
             return self.manager.restore(step, args=ocp.args.StandardRestore(target))
         except Exception as err:  # noqa: BLE001 - orbax raises many kinds; all mean "unusable"
+            older = None
+            if "tree structures do not match" in str(err) and lacking:
+                older = self._restore_filling(step, target, lacking)
+            if older is not None:
+                return older
             hint = ""
             if "tree structures do not match" in str(err):
                 hint = ("; its training state has another structure: written by an older holonav_jax (the state "
-                        "gained fields on 2026-12-14, and the optimizer's adam_eps on 2026-12-16) or another "
-                        "configuration. Its policy can still be evaluated")
+                        "gained fields on 2026-12-14) or another configuration. Its policy can still be "
+                        "evaluated")
             raise CheckpointError(f"checkpoint {self.directory / str(step)} cannot be restored "
                                   f"({type(err).__name__}: {str(err).splitlines()[0][:300]}){hint}") from None
+
+    def _restore_filling(self, step: int, target: Any, lacking: dict[str, Any]) -> Any | None:
+        """Checkpoint `step` restored in its own structure, its leaves put into `target`'s (abstract
+        arrays with shardings) by name and the ones it lacks taken from `lacking`; None when it lacks a
+        leaf that `lacking` has not, or holds one that `target` has not."""
+        path = self.directory / str(step) / ITEM
+        try:
+            stored = ocp.StandardCheckpointHandler().metadata(path).tree
+        except Exception:  # noqa: BLE001 - unreadable metadata: the caller reports the restore's error
+            return None
+        wanted = {leaf_name(p): leaf for p, leaf in jax.tree_util.tree_leaves_with_path(target)}
+        have = {leaf.name for leaf in jax.tree_util.tree_leaves(stored)}
+        if not have <= wanted.keys() or not wanted.keys() - have <= lacking.keys():
+            return None
+        own = jax.tree_util.tree_map(lambda leaf: wanted[leaf.name], stored)
+        restore_args = jax.tree_util.tree_map(lambda t: ocp.ArrayRestoreArgs(sharding=t.sharding), own)
+        try:
+            with _without_context_warnings():
+                restored = ocp.PyTreeCheckpointer().restore(
+                    path, args=ocp.args.PyTreeRestore(item=own, restore_args=restore_args))
+        except Exception:  # noqa: BLE001
+            return None
+        by_name = {leaf_name(p): x for p, x in jax.tree_util.tree_leaves_with_path(restored)}
+        leaves = []
+        for name, want in wanted.items():
+            value = by_name.get(name)
+            if value is None:
+                value = jax.device_put(np.asarray(lacking[name], want.dtype), want.sharding)
+                if value.shape != want.shape:
+                    return None
+            leaves.append(value)
+        return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(target), leaves)
 
     def misfitting_leaves(self, step: int, abstract_state: Any) -> list[str]:
         """'name: shape dtype in the checkpoint, shape dtype wanted' for each array of checkpoint `step`
@@ -99,7 +142,7 @@ class Store:
                 if hasattr(leaf, "shape") and hasattr(leaf, "name")}
         misfits = []
         for path, leaf in jax.tree_util.tree_leaves_with_path(abstract_state):
-            name = _dotted(path)
+            name = leaf_name(path)
             want = (tuple(leaf.shape), np.dtype(leaf.dtype))
             if name in have and have[name] != want:
                 (shape, dtype), (want_shape, want_dtype) = have[name], want
@@ -138,7 +181,7 @@ class Store:
             self._manager.close()
 
 
-def _dotted(path) -> str:
+def leaf_name(path) -> str:
     """A pytree key path as orbax names the leaf in its metadata: the keys joined by dots."""
     parts = []
     for key in path:

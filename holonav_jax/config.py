@@ -2,17 +2,14 @@
 
 Two kinds of settings live here:
 
-* **static** settings change an array shape (map size, beam count, obstacle maxima, pool size) or how
-  levels are generated (`MapConfig`). They are part of the hashable `EnvConfig` that is closed over by
-  jitted code; changing one recompiles.
-* **numbers** (the stage table, reward weights, robot limits, crowd speeds) are copied into `EnvParams`
-  (a pytree of arrays, see `env.py`) by `NavEnv.default_params` / `params_with_pool`; changing them
-  does not recompile. The robot's radius and clearance range, the laser (`LaserConfig`), the map
-  generator's numbers (`MapConfig`) and the crowd's dynamics (`CrowdConfig`) are static: the radius
-  inflates every level, the clearance range sizes the clearance window, the range sizes the laser's
-  tables, and the level generator and the crowd model close over their constants (moving them into
-  `EnvParams` would change the structure of every checkpoint). `tests/test_train.py` lists every
-  setting of the trainer in one of these classes.
+* **static** settings change an array shape or a loop length (map size and resolution, beam count,
+  obstacle and crowd maxima, pool size, plan points) or what the compiled code is (the laser's range,
+  which sizes its tables; the robot's clearance range, which sizes the clearance window). They are part
+  of the hashable `EnvConfig` that is closed over by jitted code; changing one recompiles.
+* **numbers** (the stage table, reward weights, robot limits and radius, the map generator's settings,
+  the crowd's dynamics, episode length, plan distances) are copied into `EnvParams` (a pytree of arrays,
+  see `env.py`) by `NavEnv.default_params` / `params_with_pool`; changing them does not recompile.
+  `tests/test_train.py` lists every setting of the trainer in one of these classes.
 
 Sources of the defaults are given next to each field: "paper" = Kästner et al., "arena" = the public
 arena-rosnav code, "chosen" = our choice where both are silent.

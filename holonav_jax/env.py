@@ -35,8 +35,9 @@ from holonav_jax import (
     robot,
 )
 from holonav_jax.config import NUM_STAGES, EnvConfig, StageTable
-from holonav_jax.crowd import CrowdState
-from holonav_jax.level_pool import LevelPool
+from holonav_jax.crowd import CrowdNumbers, CrowdState
+from holonav_jax.level_pool import LevelNumbers, LevelPool
+from holonav_jax.maps import MapNumbers
 from holonav_jax.rewards import RewardParams
 from holonav_jax.robot import RobotLimits
 
@@ -47,7 +48,9 @@ class EnvParams(NamedTuple):
     stages: maps.StageRow  # the stage table: every field f32/int32[7]
     stage: jax.Array  # int32: stage the pool was last (re)built for
     reward: RewardParams  # reward weights
-    robot: RobotLimits  # velocity limits, goal radius, dt
+    robot: RobotLimits  # velocity limits, goal radius, dt, radius
+    map: MapNumbers  # the level generator's settings (obstacle sizes, walls, doors, spawn clearances)
+    crowd: CrowdNumbers  # the social-force crowd's settings (member radii, forces, retargeting)
     max_steps: jax.Array  # int32: steps until truncation (the trainer's pool reserve is sized for episode_steps)
     subgoal_lookahead: jax.Array  # f32 metres along the plan
     replan_distance: jax.Array  # f32 metres from the plan beyond which it is re-traced from the robot
@@ -123,7 +126,7 @@ class NavEnv:
         """Parameters from the config, with a freshly built pool for `config.stage`."""
         cfg = self.config
         key = jax.random.PRNGKey(cfg.pool_seed) if key is None else key
-        pool = pool_builder(cfg)(key, stage_table(cfg), jnp.int32(cfg.stage))
+        pool = pool_builder(cfg)(key, level_numbers(self.params_without_pool()), jnp.int32(cfg.stage))
         check_pool(pool, cfg.stage, cfg)
         return self.params_with_pool(pool)
 
@@ -155,7 +158,8 @@ class NavEnv:
         key = jax.random.PRNGKey(cfg.pool_seed) if key is None else key
         grids = maps.Grids(known=jnp.asarray(known), occupied=jnp.asarray(occupied))
         table = stage_table(cfg if stages is None else dataclasses.replace(cfg, stages=stages))
-        pool = map_pool_builder(cfg)(key, table, jnp.int32(stage), grids)
+        numbers = level_numbers(self.params_without_pool()._replace(stages=table))
+        pool = map_pool_builder(cfg)(key, numbers, jnp.int32(stage), grids)
         invalid = int(jnp.sum(~pool.levels.valid))
         if invalid:
             raise RuntimeError(f"params_on_map: for {invalid} of {cfg.pool_size} levels no free start at stage "
@@ -174,10 +178,11 @@ class NavEnv:
         takes them as an argument (instead of making them constants), so a changed number reuses it."""
         cfg = self.config
         r = cfg.robot
-        limits = RobotLimits(*(jnp.float32(v) for v in (r.v_min, r.v_max, r.omega_max, r.goal_radius, r.dt)))
+        limits = RobotLimits(**{name: jnp.float32(getattr(r, name)) for name in RobotLimits._fields})
         return EnvParams(stages=stage_table(cfg), stage=jnp.int32(cfg.stage),
-                         reward=RewardParams.from_config(cfg.reward),
-                         robot=limits, max_steps=jnp.int32(cfg.episode_steps),
+                         reward=RewardParams.from_config(cfg.reward), robot=limits,
+                         map=MapNumbers.from_config(cfg.map, r.radius), crowd=CrowdNumbers.from_config(cfg.crowd),
+                         max_steps=jnp.int32(cfg.episode_steps),
                          subgoal_lookahead=jnp.float32(cfg.plan.subgoal_lookahead),
                          replan_distance=jnp.float32(cfg.plan.replan_distance), pool_reserve=jnp.int32(0),
                          eval_mode=jnp.asarray(False), pool=None)
@@ -350,8 +355,8 @@ class NavEnv:
         levels = params.pool.levels
         start, goal = levels.start[level_id], levels.goal[level_id]
         row = level_pool.stage_row(params.stages, levels.stage[level_id])
-        crowd = crowd_lib.spawn(key, cfg.crowd, levels.spawn_points[level_id], row.dynamic,
-                                row.dynamic_speed_min, row.dynamic_speed_max)
+        crowd = crowd_lib.spawn(key, cfg.crowd.max_dynamic, params.crowd, levels.spawn_points[level_id],
+                                row.dynamic, row.dynamic_speed_min, row.dynamic_speed_max)
         dx, dy = lidar.beam_directions(start[2], cfg.laser.num_beams)
         crowd_scan = lidar.circle_ranges(start[0], start[1], dx, dy, crowd.circles())
         scan = jnp.minimum(levels.start_scan[level_id], crowd_scan)
@@ -376,12 +381,12 @@ class NavEnv:
 
         command = robot.clip_action(jnp.asarray(action, jnp.float32), params.robot)
         pose = robot.integrate(state.pose, command, params.robot.dt)
-        crowd = crowd_lib.step(key, state.crowd, cfg.crowd, levels.spawn_points[lid], distance_at, res,
+        crowd = crowd_lib.step(key, state.crowd, params.crowd, levels.spawn_points[lid], distance_at, res,
                                params.robot.dt)
         circles = crowd.circles()
         static_clear = self.static_clearance(params, lid, pose[:2])
         crowd_clear = robot.crowd_clearance(pose[:2], circles)
-        collision = (static_clear < cfg.robot.radius) | (crowd_clear < cfg.robot.radius)
+        collision = (static_clear < params.robot.radius) | (crowd_clear < params.robot.radius)
         # Evaluation mode: the bumper refuses a colliding move and the episode goes on.
         stopped = params.eval_mode & collision
         pose = jnp.where(stopped, state.pose, pose)
@@ -441,28 +446,36 @@ def check_pool(pool: LevelPool, stage, cfg: EnvConfig) -> None:
                            "obstacles or goal distances the map cannot hold")
 
 
+def level_numbers(params: EnvParams) -> LevelNumbers:
+    """What level generation reads of `params`: the stage table, the map settings, the robot's radius
+    and the crowd's clearance from the start."""
+    return LevelNumbers(stages=params.stages, map=params.map, robot_radius=params.robot.radius,
+                        crowd_clearance=params.crowd.robot_clearance)
+
+
 @functools.lru_cache(maxsize=None)
 def pool_builder(cfg: EnvConfig):
-    """The compiled pool builder of `cfg` (one per config): `(key, stage table, stage) -> LevelPool` of
-    `cfg.pool_size` fresh levels. The table and stage are arguments, not constants (XLA would otherwise
-    constant-fold map generation), so every stage, stage table and seed shares one compiled program, and
-    configs that differ only outside the level (agent, rewards) share it through the XLA cache."""
-    return jax.jit(lambda key, stages, stage: level_pool.build_pool(key, cfg, stages, stage))
+    """The compiled pool builder of `cfg` (one per config): `(key, level numbers, stage) -> LevelPool` of
+    `cfg.pool_size` fresh levels (`level_numbers(params)`). The numbers and stage are arguments, not
+    constants (XLA would otherwise constant-fold map generation), so every stage, stage table, map
+    setting and seed shares one compiled program, and configs that differ in numbers only share it
+    through the XLA cache."""
+    return jax.jit(lambda key, numbers, stage: level_pool.build_pool(key, cfg, numbers, stage))
 
 
 @functools.lru_cache(maxsize=None)
 def map_pool_builder(cfg: EnvConfig):
-    """The compiled builder of `NavEnv.params_on_map` and map scenarios: `(key, stage table, stage, grids)
-    -> LevelPool` of `cfg.pool_size` levels on the one map `grids`."""
-    return jax.jit(lambda key, stages, stage, grids: level_pool.build_pool(key, cfg, stages, stage, grids))
+    """The compiled builder of `NavEnv.params_on_map` and map scenarios: `(key, level numbers, stage,
+    grids) -> LevelPool` of `cfg.pool_size` levels on the one map `grids`."""
+    return jax.jit(lambda key, numbers, stage, grids: level_pool.build_pool(key, cfg, numbers, stage, grids))
 
 
 @functools.lru_cache(maxsize=None)
 def _replace_levels_jit(cfg: EnvConfig, batch: int):
     """One compiled `level_pool.replace_levels` loop per config and batch, shared by `refresh_pool` and
     `rebuild_pool`."""
-    return jax.jit(lambda pool, keys, count, first_slot, stages, stage: level_pool.replace_levels(
-        pool, keys, count, first_slot, cfg, stages, stage, batch))
+    return jax.jit(lambda pool, keys, count, first_slot, numbers, stage: level_pool.replace_levels(
+        pool, keys, count, first_slot, cfg, numbers, stage, batch))
 
 
 def rebuild_pool(env: NavEnv, key: jax.Array, params: EnvParams, stage: jax.Array,
@@ -472,7 +485,7 @@ def rebuild_pool(env: NavEnv, key: jax.Array, params: EnvParams, stage: jax.Arra
     generated side by side (memory against speed; it changes no level)."""
     size = env.config.pool_size
     pool = _replace_levels_jit(env.config, batch)(params.pool, jax.random.split(key, size), jnp.int32(size),
-                                                  jnp.int32(0), params.stages, stage)
+                                                  jnp.int32(0), level_numbers(params), stage)
     return params._replace(pool=pool, stage=jnp.asarray(stage, jnp.int32))
 
 
@@ -485,7 +498,7 @@ def refresh_pool(env: NavEnv, key: jax.Array, params: EnvParams, count: int,
     if not 0 <= count <= size:
         raise ValueError(f"refresh_pool: count={count} must lie in 0..pool_size ({size})")
     pool = _replace_levels_jit(env.config, batch)(params.pool, jax.random.split(key, size), jnp.int32(count),
-                                                  params.pool.cursor, params.stages, params.stage)
+                                                  params.pool.cursor, level_numbers(params), params.stage)
     return params._replace(pool=pool)
 
 

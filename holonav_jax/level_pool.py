@@ -17,6 +17,7 @@ import jax.numpy as jnp
 
 from holonav_jax import draws, lidar, maps, planner
 from holonav_jax.config import EnvConfig
+from holonav_jax.maps import MapNumbers
 
 
 class Level(NamedTuple):
@@ -37,6 +38,17 @@ class Level(NamedTuple):
     stage: jax.Array  # int32: curriculum stage 1..7 the level was made for
     # bool: start and goal joined, by a plan of at most plan.max_points points, within the generation attempts
     valid: jax.Array
+
+
+class LevelNumbers(NamedTuple):
+    """What level generation reads of `EnvParams` (traced, so that a changed number reuses the compiled
+    generator): the stage table, the map settings, the robot's radius and the crowd's clearance from the
+    start (`env.level_numbers` takes them out of the params)."""
+
+    stages: maps.StageRow  # every field [7]
+    map: MapNumbers
+    robot_radius: jax.Array  # f32 m
+    crowd_clearance: jax.Array  # f32 m: crowd spawn points at least this far from the start
 
 
 class LevelPool(NamedTuple):
@@ -63,16 +75,17 @@ def _cell_centre(r, c, resolution):
     return jnp.stack([(c + 0.5) * resolution, (r + 0.5) * resolution], axis=-1).astype(jnp.float32)
 
 
-def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow, grids: maps.Grids | None) -> Level:
+def _attempt(key: jax.Array, cfg: EnvConfig, numbers: LevelNumbers, row: maps.StageRow,
+             grids: maps.Grids | None) -> Level:
     """One try at a level, on `grids` or (None) on freshly generated ones; `valid` says whether a start
     at the wanted distance reaches the goal."""
-    res = cfg.map.resolution
+    res, map_numbers = cfg.map.resolution, numbers.map
     k_grid, k_goal, k_start, k_jitter, k_heading, k_spawn = jax.random.split(key, 6)
     if grids is None:
-        grids = maps.generate_grids(k_grid, cfg.map, row)
+        grids = maps.generate_grids(k_grid, cfg.map, map_numbers, row)
     distance = maps.distance_transform(grids.occupied, res)
-    radius = cfg.robot.radius
-    spawn_ok = distance > radius + cfg.map.spawn_margin
+    radius = numbers.robot_radius
+    spawn_ok = distance > map_numbers.start_clearance
     cells = grids.occupied.size
     goal_noise, start_noise = jax.vmap(lambda k: jax.random.gumbel(k, (cells,)))(jnp.stack([k_goal, k_start]))
     goal_r, goal_c = _sample_cell(goal_noise, spawn_ok)
@@ -84,14 +97,14 @@ def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow, grids: maps.Gri
                 & (straight <= row.goal_distance_max))
     start_r, start_c = _sample_cell(start_noise, start_ok)
     # Sub-cell jitter keeps poses off the grid lines; spawn_margin covers it (|jitter| < res / sqrt 2).
-    jitter, heading = draws.uniforms([k_jitter, k_heading], [(2,), ()], [-cfg.map.start_jitter, -math.pi],
-                                     [cfg.map.start_jitter, math.pi])
+    jitter, heading = draws.uniforms([k_jitter, k_heading], [(2,), ()], [-map_numbers.start_jitter, -math.pi],
+                                     [map_numbers.start_jitter, math.pi])
     jitter = jitter * res
     start = jnp.concatenate([_cell_centre(start_r, start_c, res) + jitter, heading[None]])
     # Crowd spawn points: free for the largest member and away from this level's (fixed) start.
-    far_from_start = jnp.hypot(x - start[0], y - start[1]) >= cfg.crowd.robot_clearance
+    far_from_start = jnp.hypot(x - start[0], y - start[1]) >= numbers.crowd_clearance
     spawn_r, spawn_c = _sample_cell(jax.random.gumbel(k_spawn, (cfg.map.num_spawn_points, cells)),
-                                    (distance > cfg.map.spawn_clearance) & far_from_start)
+                                    (distance > map_numbers.spawn_clearance) & far_from_start)
     table = lidar.ray_tables(grids.occupied, cfg.run_cap)
     start_scan, _ = lidar.cast(lidar.table_lookup(table), grids.occupied.shape, res, start,
                                cfg.laser.num_beams, cfg.laser.max_range, cfg.laser.max_march_iters)
@@ -106,26 +119,26 @@ def _attempt(key: jax.Array, cfg: EnvConfig, row: maps.StageRow, grids: maps.Gri
                  plan_field=field, stage=jnp.int32(0), valid=jnp.any(start_ok) & (plan_length > 0) & ends_at_goal)
 
 
-def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array,
+def generate_level(key: jax.Array, cfg: EnvConfig, numbers: LevelNumbers, stage: jax.Array,
                    grids: maps.Grids | None = None) -> Level:
     """A random level of `stage` (jittable). Redrawn up to `map.max_generation_attempts` times until
     its start reaches its goal; `valid` is False only if every attempt failed (callers check it). With
     `grids` (a fixed map), only the start, goal and crowd spawns are drawn, the stage giving the goal
     distances (its map kind and obstacle counts are unused)."""
-    row = stage_row(stages, stage)
+    row = stage_row(numbers.stages, stage)
 
     def cond(carry):
         attempt, level = carry
-        return (attempt == 0) | ((~level.valid) & (attempt < cfg.map.max_generation_attempts))
+        return (attempt == 0) | ((~level.valid) & (attempt < numbers.map.max_generation_attempts))
 
     def body(carry):
         attempt, _ = carry
-        return attempt + 1, _attempt(jax.random.fold_in(key, attempt), cfg, row, grids)
+        return attempt + 1, _attempt(jax.random.fold_in(key, attempt), cfg, numbers, row, grids)
 
     # One traced attempt, inside the loop (a first attempt outside it would be compiled a second time);
     # the loop starts from a placeholder level that the first iteration always replaces.
     placeholder = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
-                                         jax.eval_shape(lambda k: _attempt(k, cfg, row, grids), key))
+                                         jax.eval_shape(lambda k: _attempt(k, cfg, numbers, row, grids), key))
     _, level = jax.lax.while_loop(cond, body, (jnp.int32(0), placeholder))
     return level._replace(stage=jnp.asarray(stage, jnp.int32))
 
@@ -134,24 +147,24 @@ def generate_level(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage:
 GENERATION_BATCH = 8
 
 
-def generate_levels(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array, count: int,
+def generate_levels(key: jax.Array, cfg: EnvConfig, numbers: LevelNumbers, stage: jax.Array, count: int,
                     grids: maps.Grids | None = None) -> Level:
     """`count` levels of `stage` (on `grids`, if given), stacked (jittable)."""
     keys = jax.random.split(key, count)
-    return jax.lax.map(lambda k: generate_level(k, cfg, stages, stage, grids), keys,
+    return jax.lax.map(lambda k: generate_level(k, cfg, numbers, stage, grids), keys,
                        batch_size=min(count, GENERATION_BATCH))
 
 
-def build_pool(key: jax.Array, cfg: EnvConfig, stages: maps.StageRow, stage: jax.Array,
+def build_pool(key: jax.Array, cfg: EnvConfig, numbers: LevelNumbers, stage: jax.Array,
                grids: maps.Grids | None = None) -> LevelPool:
     """A full pool of `cfg.pool_size` fresh levels of `stage` (jittable: a stage switch calls it); with
     `grids`, every level on that one map (`maps.Grids` of `map.size` cells a side), each with its own
     start, goal and crowd spawns."""
-    return LevelPool(levels=generate_levels(key, cfg, stages, stage, cfg.pool_size, grids), cursor=jnp.int32(0))
+    return LevelPool(levels=generate_levels(key, cfg, numbers, stage, cfg.pool_size, grids), cursor=jnp.int32(0))
 
 
 def replace_levels(pool: LevelPool, keys: jax.Array, count: jax.Array, first_slot: jax.Array, cfg: EnvConfig,
-                   stages: maps.StageRow, stage: jax.Array, batch: int) -> LevelPool:
+                   numbers: LevelNumbers, stage: jax.Array, batch: int) -> LevelPool:
     """`pool` with its next `count` levels replaced by fresh ones of `stage` (jittable).
 
     Level i is drawn from `keys[i]` into slot `(first_slot + i) % pool_size`, for i < `count` (traced,
@@ -169,7 +182,7 @@ def replace_levels(pool: LevelPool, keys: jax.Array, count: jax.Array, first_slo
     def body(carry):
         done, levels = carry
         index = done + jnp.arange(batch)
-        fresh = jax.vmap(lambda k: generate_level(k, cfg, stages, stage))(keys[jnp.minimum(index, last_key)])
+        fresh = jax.vmap(lambda k: generate_level(k, cfg, numbers, stage))(keys[jnp.minimum(index, last_key)])
         slots = jnp.where(index < count, (first_slot + index) % size, size)  # past `count`: dropped
         levels = jax.tree_util.tree_map(lambda old, new: old.at[slots].set(new, mode="drop"), levels, fresh)
         return done + batch, levels

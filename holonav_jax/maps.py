@@ -3,7 +3,8 @@
 Conventions (DESIGN.md): a grid is `bool[H, W]`, True = occupied, `grid[row, col]` with row = y and
 col = x; the centre of cell (r, c) is `((c + 0.5) * res, (r + 0.5) * res)` (map origin at (0, 0)).
 Every generator is jittable and vmappable: shapes depend only on the static `MapConfig`, while the
-stage's numbers (map kind, side, obstacle counts) arrive as traced scalars. A stage smaller than the
+stage's numbers (map kind, side, obstacle counts) and the generator's own (`MapNumbers`: obstacle sizes,
+walls, doors) arrive as traced scalars. A stage smaller than the
 array uses the lower-left `side x side` cells; everything outside them is occupied.
 """
 
@@ -33,6 +34,36 @@ class StageRow(NamedTuple):
     cluster_spread: jax.Array  # f32 m: 0 = obstacles uniform over the map, > 0 = around map.num_clusters centres
 
 
+class MapNumbers(NamedTuple):
+    """The map settings that may change without recompiling (part of `EnvParams`): `MapConfig`'s
+    numbers that are not array shapes, as traced scalars (f32 metres or fractions; the attempt count int32),
+    `spawn_margin` as the clearance it sets."""
+
+    obstacle_radius_min: jax.Array  # m, half side of a box / radius of a circle
+    obstacle_radius_max: jax.Array  # m
+    box_fraction: jax.Array  # share of obstacles that are boxes
+    wall_thickness: jax.Array  # m
+    door_width: jax.Array  # m
+    wall_jitter: jax.Array  # fraction of the wall spacing
+    room_min: jax.Array  # m
+    mixed_room_fraction: jax.Array  # share of a mixed map's side given to rooms
+    # m: the clearance of starts and goals, robot.radius + spawn_margin, summed in double on the host (as
+    # when both were compiled in: their float32 sum is one ulp above, which moves starts on a 4.5-cell
+    # clearance)
+    start_clearance: jax.Array
+    start_jitter: jax.Array  # cells
+    spawn_clearance: jax.Array  # m, clearance of the crowd's spawn points
+    max_generation_attempts: jax.Array  # int32 draws of a level before it counts as failed
+    cluster_margin: jax.Array  # fraction of the map side kept free of cluster centres
+
+    @classmethod
+    def from_config(cls, cfg: MapConfig, robot_radius: float) -> "MapNumbers":
+        values = {name: getattr(cfg, name) for name in cls._fields if name != "start_clearance"}
+        values["start_clearance"] = robot_radius + cfg.spawn_margin
+        return cls(**{name: jnp.asarray(value, jnp.int32 if name == "max_generation_attempts" else jnp.float32)
+                      for name, value in values.items()})
+
+
 class Grids(NamedTuple):
     """What a generator returns: the two layers of a level."""
 
@@ -53,7 +84,7 @@ def _area_mask(cfg: MapConfig, side_cells: jax.Array) -> jax.Array:
     return ~(inside[:, None] & inside[None, :])
 
 
-def _static_obstacles(key: jax.Array, cfg: MapConfig, side_m: jax.Array, count: jax.Array,
+def _static_obstacles(key: jax.Array, cfg: MapConfig, numbers: MapNumbers, side_m: jax.Array, count: jax.Array,
                       cluster_spread: jax.Array | float = 0.0) -> jax.Array:
     """bool[max_static, H, W]: slot i rasterised if i < count (circles and axis-aligned boxes).
 
@@ -64,9 +95,9 @@ def _static_obstacles(key: jax.Array, cfg: MapConfig, side_m: jax.Array, count: 
     n = cfg.max_static
     kind, half, unit_position, unit_centre = draws.uniforms(
         [k_kind, k_rad, k_pos, k_cluster], [(n,), (n, 2), (n, 2), (cfg.num_clusters, 2)],
-        [0.0, cfg.obstacle_radius_min, 0.0, cfg.cluster_margin],
-        [1.0, cfg.obstacle_radius_max, 1.0, 1.0 - cfg.cluster_margin])
-    is_box = kind < cfg.box_fraction
+        [0.0, numbers.obstacle_radius_min, 0.0, numbers.cluster_margin],
+        [1.0, numbers.obstacle_radius_max, 1.0, 1.0 - numbers.cluster_margin])
+    is_box = kind < numbers.box_fraction
     uniform = unit_position * side_m
     centres = unit_centre * side_m
     clustered = centres[jnp.arange(n) % cfg.num_clusters] + cluster_spread * jax.random.normal(k_offset, (n, 2))
@@ -89,7 +120,7 @@ def _wall_positions(jitter: jax.Array, count: jax.Array, lo: jax.Array, hi: jax.
     return jnp.where(slots < count, pos, jnp.inf)
 
 
-def _walls(key: jax.Array, cfg: MapConfig, side_m: jax.Array, extent_x: jax.Array,
+def _walls(key: jax.Array, cfg: MapConfig, numbers: MapNumbers, side_m: jax.Array, extent_x: jax.Array,
            closing_wall: jax.Array) -> jax.Array:
     """bool[H, W]: a grid of rooms with one door in every wall segment (so every room is reachable).
 
@@ -99,8 +130,8 @@ def _walls(key: jax.Array, cfg: MapConfig, side_m: jax.Array, extent_x: jax.Arra
     """
     k_nv, k_nh, k_pv, k_ph, k_dv, k_dh = jax.random.split(key, 6)
     mw = cfg.max_walls
-    max_fit_x = jnp.floor(extent_x / cfg.room_min) - 1
-    max_fit_y = jnp.floor(side_m / cfg.room_min) - 1
+    max_fit_x = jnp.floor(extent_x / numbers.room_min) - 1
+    max_fit_y = jnp.floor(side_m / numbers.room_min) - 1
     counts = jax.vmap(lambda k: jax.random.randint(k, (), 1, mw + 1))(jnp.stack([k_nv, k_nh]))
     nv = jnp.minimum(counts[0], max_fit_x).astype(jnp.int32)
     nh = jnp.minimum(counts[1], max_fit_y).astype(jnp.int32)
@@ -108,13 +139,13 @@ def _walls(key: jax.Array, cfg: MapConfig, side_m: jax.Array, extent_x: jax.Arra
     # mw + 1 vertical walls have mw + 1 segments, the mw horizontal ones mw + 2).
     jitter_v, jitter_h, door_v, door_h = draws.uniforms(
         [k_pv, k_ph, k_dv, k_dh], [(mw,), (mw,), (mw + 1, mw + 1), (mw, mw + 2)],
-        [-cfg.wall_jitter, -cfg.wall_jitter, 0.0, 0.0], [cfg.wall_jitter, cfg.wall_jitter, 1.0, 1.0])
+        [-numbers.wall_jitter, -numbers.wall_jitter, 0.0, 0.0], [numbers.wall_jitter, numbers.wall_jitter, 1.0, 1.0])
     vx = _wall_positions(jitter_v, nv, 0.0, extent_x)
     vx = jnp.concatenate([vx, jnp.where(closing_wall, extent_x, jnp.inf)[None]])  # [mw + 1]
     hy = _wall_positions(jitter_h, nh, 0.0, side_m)  # [mw]
     x, y = cell_centres(cfg.size, cfg.resolution)
-    half_t = 0.5 * cfg.wall_thickness
-    half_d = 0.5 * cfg.door_width
+    half_t = 0.5 * numbers.wall_thickness
+    half_d = 0.5 * numbers.door_width
 
     def segments(walls_across):
         # Segments of a wall are delimited by the crossing walls (sorted, inactive ones at +inf).
@@ -142,8 +173,9 @@ def _walls(key: jax.Array, cfg: MapConfig, side_m: jax.Array, extent_x: jax.Arra
     return walls | jnp.any(on_h & ~in_door_h, axis=0)
 
 
-def generate_grids(key: jax.Array, cfg: MapConfig, stage: StageRow) -> Grids:
-    """The known and occupied layers of one random level of `stage` (jittable, vmappable).
+def generate_grids(key: jax.Array, cfg: MapConfig, numbers: MapNumbers, stage: StageRow) -> Grids:
+    """The known and occupied layers of one random level of `stage` (jittable, vmappable), `cfg` giving
+    the shapes and `numbers` the generator's settings.
 
     Outdoor: border wall plus circles and boxes. Indoor: rooms joined by doors plus obstacles. Mixed:
     rooms on the left half, open field on the right. Connectivity of start and goal is checked (and the
@@ -153,12 +185,12 @@ def generate_grids(key: jax.Array, cfg: MapConfig, stage: StageRow) -> Grids:
     side_m = stage.size.astype(jnp.float32) * cfg.resolution
     border = _area_mask(cfg, stage.size)
     kind = stage.map_kind
-    extent_x = jnp.where(kind == MIXED, cfg.mixed_room_fraction * side_m, side_m)
-    walls = _walls(k_walls, cfg, side_m, extent_x, closing_wall=kind == MIXED)
+    extent_x = jnp.where(kind == MIXED, numbers.mixed_room_fraction * side_m, side_m)
+    walls = _walls(k_walls, cfg, numbers, side_m, extent_x, closing_wall=kind == MIXED)
     walls = walls & ((kind == INDOOR) | (kind == MIXED))
     # Known and unknown obstacles side by side: one compiled copy of the obstacle sampler, the same draws.
     known_obs, unknown_obs = jax.vmap(
-        lambda k, count: jnp.any(_static_obstacles(k, cfg, side_m, count, stage.cluster_spread), axis=0))(
+        lambda k, count: jnp.any(_static_obstacles(k, cfg, numbers, side_m, count, stage.cluster_spread), axis=0))(
         jnp.stack([k_known, k_unknown]), jnp.stack([stage.known_static, stage.unknown_static]))
     known = border | walls | known_obs
     return Grids(known=known, occupied=known | unknown_obs)

@@ -63,10 +63,12 @@ class PPOHyper(NamedTuple):
     entropy_coef: jax.Array
     value_coef: jax.Array
     reward_scale: jax.Array
+    normalize_advantages: jax.Array  # bool
 
     @classmethod
     def from_config(cls, cfg: PPOConfig) -> "PPOHyper":
-        return cls(*(jnp.float32(getattr(cfg, name)) for name in cls._fields))
+        return cls(*(jnp.asarray(getattr(cfg, name), bool if name == "normalize_advantages" else jnp.float32)
+                     for name in cls._fields))
 
 
 # Per-rollout statistics (sums over the environments of this device; `train.py` reduces them).
@@ -167,7 +169,7 @@ def sequence_forward(network: ActorCritic, net_params: Any, carry: LSTMCarry, ob
 
 
 def ppo_loss(network: ActorCritic, net_params: Any, carry: LSTMCarry, batch: Transition, advantages: jax.Array,
-             targets: jax.Array, cfg: PPOConfig, hp: PPOHyper,
+             targets: jax.Array, hp: PPOHyper,
              axis_name: str | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Clipped-surrogate PPO loss of one minibatch of sequences, and its parts (advantages are
     normalised with the statistics of the whole minibatch, over every device of `axis_name`)."""
@@ -175,11 +177,15 @@ def ppo_loss(network: ActorCritic, net_params: Any, carry: LSTMCarry, batch: Tra
     log_prob = networks.gaussian_log_prob(batch.action, mean, log_std)
     log_ratio = log_prob - batch.log_prob
     ratio = jnp.exp(log_ratio)
-    if cfg.normalize_advantages:
-        mean_adv = advantages.mean() if axis_name is None else jax.lax.pmean(advantages.mean(), axis_name)
-        var = jnp.mean((advantages - mean_adv) ** 2)
-        var = var if axis_name is None else jax.lax.pmean(var, axis_name)
-        advantages = (advantages - mean_adv) / (jnp.sqrt(var) + 1e-8)
+    mean_adv = advantages.mean() if axis_name is None else jax.lax.pmean(advantages.mean(), axis_name)
+    var = jnp.mean((advantages - mean_adv) ** 2)
+    var = var if axis_name is None else jax.lax.pmean(var, axis_name)
+    # Switched through the two scalars (off: (a - 0) / 1 = a exactly), so that switched on the program
+    # computes the very expression it did when the switch was compiled in (a select of the whole arrays
+    # is fused differently and changes the last bits).
+    shift = jnp.where(hp.normalize_advantages, mean_adv, 0.0)
+    scale = jnp.where(hp.normalize_advantages, jnp.sqrt(var) + 1e-8, 1.0)
+    advantages = (advantages - shift) / scale
     clipped = jnp.clip(ratio, 1.0 - hp.clip_epsilon, 1.0 + hp.clip_epsilon)
     policy_loss = -jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
     value_loss = 0.5 * jnp.mean((value - targets) ** 2)
@@ -226,7 +232,7 @@ def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation,
     num_envs = transitions.reward.shape[1]
     per_batch = num_envs // cfg.num_minibatches
     members = jnp.arange(num_envs).reshape(per_batch, cfg.num_minibatches).T  # [M, B]: strided sets
-    grad_fn = jax.value_and_grad(lambda p, *a: ppo_loss(network, p, *a, cfg, hp, axis_name), has_aux=True)
+    grad_fn = jax.value_and_grad(lambda p, *a: ppo_loss(network, p, *a, hp, axis_name), has_aux=True)
 
     def minibatch_step(carry, idx):
         params, opt = carry

@@ -16,6 +16,9 @@ class RobotLimits(NamedTuple):
     omega_max: jax.Array  # rad/s, |omega| <= omega_max
     goal_radius: jax.Array  # m
     dt: jax.Array  # s per step
+    # m, the robot's circle: collisions and the planner's inflation (starts and goals keep
+    # `MapNumbers.start_clearance`, which the config sets to this + map.spawn_margin)
+    radius: jax.Array
 
 
 def wrap_angle(a: jax.Array) -> jax.Array:

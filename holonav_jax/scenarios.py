@@ -214,7 +214,8 @@ def build_params(env: env_lib.NavEnv, scenario: Scenario) -> env_lib.EnvParams:
     if scenario.map_file:
         params = env.params_on_map(map_grid(scenario, cfg.map), key=key, stage=1, stages=scenario.stage_table())
     else:
-        pool = env_lib.pool_builder(cfg)(key, table, jnp.int32(1))
+        numbers = env_lib.level_numbers(env.params_without_pool()._replace(stages=table))
+        pool = env_lib.pool_builder(cfg)(key, numbers, jnp.int32(1))
         env_lib.check_pool(pool, scenario.name, cfg)
         params = env.params_with_pool(pool)
     return params._replace(stages=table, eval_mode=jnp.asarray(True))

@@ -421,7 +421,8 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, hel
     store = checkpoint.Store(run_dir / CHECKPOINT_DIR, cfg.keep_checkpoints)
     if resuming:
         try:
-            state = store.restore_latest(abstract, trainer.state_shardings(prog, abstract))
+            state = store.restore_latest(abstract, trainer.state_shardings(prog, abstract),
+                                         lacking=trainer.number_leaves(prog, cfg.num_seeds))
         except checkpoint.CheckpointError as err:
             print(f"error: resume: {err}", file=sys.stderr)
             return 2
@@ -535,7 +536,8 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
         step = source_store.latest_step() if step is None else step
         if step is None:
             raise checkpoint.CheckpointError(f"no checkpoint in {source / CHECKPOINT_DIR}")
-        restored = source_store.restore(step, abstract, trainer.state_shardings(prog, abstract))
+        restored = source_store.restore(step, abstract, trainer.state_shardings(prog, abstract),
+                                        lacking=trainer.number_leaves(prog, cfg.num_seeds))
     except checkpoint.CheckpointError as err:
         misfit = step is not None and step in saved_checkpoints(source)  # there, but not of this shape
         hint = (f" (settings changed from {source}: {', '.join(changed)}; one that changes a shape cannot)"

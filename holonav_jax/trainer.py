@@ -21,6 +21,7 @@ from jax.sharding import PartitionSpec as P
 
 from holonav_jax import curriculum, level_pool, networks, ppo
 from holonav_jax import env as env_lib
+from holonav_jax.checkpoint import leaf_name
 from holonav_jax.curriculum import CurriculumState
 from holonav_jax.env import EnvParams, NavEnv
 from holonav_jax.ppo import RolloutState
@@ -106,8 +107,9 @@ def build_pools(prog: Program, keys: jax.Array) -> level_pool.LevelPool:
     numbers, so runs that differ in those (and the environment's own tests) share it through the XLA
     cache, where an init holding its own copy of level generation would compile it again."""
     builder = env_lib.pool_builder(prog.env.config)
-    table, stage = env_lib.stage_table(prog.env.config), jnp.int32(prog.cfg.curriculum.start_stage)
-    pools = [builder(_split_init_key(key)[0], table, stage) for key in keys]
+    numbers = env_lib.level_numbers(prog.env.params_without_pool())
+    stage = jnp.int32(prog.cfg.curriculum.start_stage)
+    pools = [builder(_split_init_key(key)[0], numbers, stage) for key in keys]
     return jax.tree_util.tree_map(lambda *seeds: jnp.stack(seeds), *pools)
 
 
@@ -124,25 +126,37 @@ def init_seed(prog: Program, key: jax.Array, pool: level_pool.LevelPool, numbers
                       curriculum=curriculum.initial_state(), hyper=numbers.hyper, key=key, update=jnp.int32(0))
 
 
+def _stacked_numbers(prog: Program, seeds: int) -> InitNumbers:
+    """The config's numbers of `prog` with a leading axis of `seeds` (the environment's without the
+    pool and the stage, which are drawn and learnt, not configured)."""
+    numbers = init_numbers(prog)
+    numbers = numbers._replace(env_params=numbers.env_params._replace(pool=None, stage=None))
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (seeds, *jnp.shape(x))), numbers)
+
+
+def number_leaves(prog: Program, seeds: int) -> dict[str, jax.Array]:
+    """Every config number of the training state of `seeds` seeds, by the dotted name a checkpoint
+    gives the leaf (`env_params.map.door_width`, `opt_state.hyperparams.learning_rate`, ...): what
+    `checkpoint.Store.restore` fills into a checkpoint written before some of them joined the state."""
+    numbers = _stacked_numbers(prog, seeds)
+    trees = {"env_params": numbers.env_params, "opt_state": {"hyperparams": numbers.optimizer},
+             "hyper": numbers.hyper}
+    return {leaf_name(path): x for path, x in jax.tree_util.tree_leaves_with_path(trees)}
+
+
 def adopt_numbers(prog: Program, state: TrainState) -> TrainState:
     """`state` (stacked over seeds, e.g. restored from another run's checkpoint) with `prog`'s config
-    numbers in place of its own: the environment's numbers (stage table, rewards, robot limits, episode
-    length, plan settings, pool reserve), the PPO and curriculum numbers and the optimizer's learning
-    rate and gradient clip. Everything learnt or drawn stays: parameters, Adam moments and count,
-    environments, LSTM carries, the stage, the level pool (its levels are replaced by the new table only
-    as `curriculum.refresh_levels` renews them, and all at the next stage switch), the curriculum's
-    sample, the random key and the update count. With the config that wrote `state`, returns it
-    unchanged."""
-    numbers = init_numbers(prog)
-    seeds = state.update.shape[0]
-
-    def stacked(tree):
-        return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (seeds, *jnp.shape(x))), tree)
-
-    env_params = stacked(numbers.env_params._replace(pool=None, stage=None))._replace(
-        stage=state.env_params.stage, pool=state.env_params.pool)
-    opt_state = state.opt_state._replace(hyperparams=stacked(numbers.optimizer))
-    adopted = state._replace(env_params=env_params, opt_state=opt_state, hyper=stacked(numbers.hyper))
+    numbers in place of its own: the environment's numbers (stage table, rewards, robot limits, map and
+    crowd settings, episode length, plan settings, pool reserve), the PPO and curriculum numbers and the
+    optimizer's learning rate, gradient clip and epsilon. Everything learnt or drawn stays: parameters,
+    Adam moments and count, environments, LSTM carries, the stage, the level pool (its levels are
+    replaced by the new table and map settings only as `curriculum.refresh_levels` renews them, and all
+    at the next stage switch), the curriculum's sample, the random key and the update count. With the
+    config that wrote `state`, returns it unchanged."""
+    numbers = _stacked_numbers(prog, state.update.shape[0])
+    env_params = numbers.env_params._replace(stage=state.env_params.stage, pool=state.env_params.pool)
+    opt_state = state.opt_state._replace(hyperparams=numbers.optimizer)
+    adopted = state._replace(env_params=env_params, opt_state=opt_state, hyper=numbers.hyper)
     want = jax.tree_util.tree_map(lambda x: (x.shape, x.dtype), state)
     got = jax.tree_util.tree_map(lambda x: (x.shape, x.dtype), adopted)
     if got != want:  # a config number of another dtype would change the compiled chunk's signature
@@ -198,7 +212,7 @@ def renew_pool(prog: Program, ts: TrainState, refresh_key: jax.Array, switched: 
     refresh_keys = jnp.concatenate([jax.random.split(refresh_key, count), rebuild_keys[count:]])  # padding unused
     pool = level_pool.replace_levels(
         env_params.pool, jnp.where(switched, rebuild_keys, refresh_keys), jnp.where(switched, size, count),
-        jnp.where(switched, 0, env_params.pool.cursor), prog.env.config, env_params.stages,
+        jnp.where(switched, 0, env_params.pool.cursor), prog.env.config, env_lib.level_numbers(env_params),
         jnp.where(switched, next_stage, env_params.stage), batch=count or min(size, level_pool.GENERATION_BATCH))
     env_params = env_params._replace(pool=pool, stage=jnp.where(switched, next_stage, env_params.stage))
     return ts._replace(env_params=env_params, key=jnp.where(switched, key, ts.key)), k_restart

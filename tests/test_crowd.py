@@ -15,6 +15,7 @@ from holonav_jax import crowd, evaluate, scenarios
 from holonav_jax.config import CrowdConfig
 
 CFG = CrowdConfig()
+NUMBERS = crowd.CrowdNumbers.from_config(CFG)
 RES, DT = 0.1, 0.1
 
 
@@ -39,7 +40,8 @@ def _members(position, target, radius, speed):
 def test_spawn_draws_within_the_ranges_on_distinct_points():
     points = jnp.asarray(np.random.default_rng(0).uniform(1.0, 19.0, (40, 2)), jnp.float32)
     for seed in range(4):
-        members = jax.device_get(crowd.spawn(jax.random.PRNGKey(seed), CFG, points, jnp.int32(10), 0.6, 1.0))
+        members = jax.device_get(crowd.spawn(jax.random.PRNGKey(seed), CFG.max_dynamic, NUMBERS, points,
+                                             jnp.int32(10), 0.6, 1.0))
         assert members.active.sum() == 10 and members.active[:10].all()
         assert ((0.6 <= members.speed) & (members.speed <= 1.0)).all()
         assert ((CFG.radius_min <= members.radius) & (members.radius <= CFG.radius_max)).all()
@@ -51,7 +53,7 @@ def test_spawn_draws_within_the_ranges_on_distinct_points():
 def test_one_member_at_rest_accelerates_towards_its_target():
     """No neighbour, no wall: dv = (desired - v) / tau x dt, desired = speed towards the target."""
     start = _members([[5.0, 5.0]], [[8.0, 9.0]], [0.3], [0.5])
-    moved = crowd.step(jax.random.PRNGKey(0), start, CFG, jnp.zeros((4, 2)), _open_space, RES, DT)
+    moved = crowd.step(jax.random.PRNGKey(0), start, NUMBERS, jnp.zeros((4, 2)), _open_space, RES, DT)
     want_v = 0.5 * np.array([3.0, 4.0]) / 5.0 / CFG.relaxation_time * DT
     np.testing.assert_allclose(moved.velocity[0], want_v, atol=1e-6)
     np.testing.assert_allclose(moved.position[0], np.array([5.0, 5.0]) + want_v * DT, atol=1e-6)
@@ -61,7 +63,7 @@ def test_two_members_walking_at_each_other_push_each_other_back():
     """Head on, 0.9 m apart centre to centre (gap 0.4 m between radii of 0.25 m): each one's step is its
     drive to the target less the repulsion strength x exp(-gap / range), along the line between them."""
     start = _members([[5.0, 5.0], [5.9, 5.0]], [[9.0, 5.0], [1.0, 5.0]], [0.25, 0.25], [0.5, 0.5])
-    moved = crowd.step(jax.random.PRNGKey(0), start, CFG, jnp.zeros((4, 2)), _open_space, RES, DT)
+    moved = crowd.step(jax.random.PRNGKey(0), start, NUMBERS, jnp.zeros((4, 2)), _open_space, RES, DT)
     drive = 0.5 / CFG.relaxation_time
     push = CFG.agent_strength * math.exp(-0.4 / CFG.agent_range)
     np.testing.assert_allclose(moved.velocity[0], [(drive - push) * DT, 0.0], atol=1e-6)
@@ -70,7 +72,8 @@ def test_two_members_walking_at_each_other_push_each_other_back():
     def closest(cfg):  # the smallest gap between the two while they walk on
         state, gap = start, np.inf
         for t in range(40):
-            state = crowd.step(jax.random.PRNGKey(t), state, cfg, jnp.zeros((4, 2)), _open_space, RES, DT)
+            state = crowd.step(jax.random.PRNGKey(t), state, crowd.CrowdNumbers.from_config(cfg), jnp.zeros((4, 2)),
+                               _open_space, RES, DT)
             gap = min(gap, float(jnp.linalg.norm(state.position[0] - state.position[1])) - 0.5)
         return gap
     with_repulsion = closest(CFG)
@@ -82,7 +85,7 @@ def test_a_wall_pushes_a_member_away_along_the_distance_field():
     """0.5 m from a wall on its west, walking north: the wall adds strength x exp(-gap / range) eastwards,
     the gap being the clearance (cell centre's distance less half a cell diagonal) less the radius."""
     start = _members([[0.55, 5.05]], [[0.55, 9.05]], [0.2], [0.5])
-    moved = crowd.step(jax.random.PRNGKey(0), start, CFG, jnp.zeros((4, 2)), _wall_to_the_west, RES, DT)
+    moved = crowd.step(jax.random.PRNGKey(0), start, NUMBERS, jnp.zeros((4, 2)), _wall_to_the_west, RES, DT)
     gap = 0.55 - RES * math.sqrt(0.5) - 0.2
     np.testing.assert_allclose(moved.velocity[0, 0], CFG.wall_strength * math.exp(-gap / CFG.wall_range) * DT,
                                rtol=1e-5)

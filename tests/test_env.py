@@ -179,6 +179,10 @@ def test_collision_terminates_with_penalty(env7):
     assert bool(info["collision"]) and bool(terminated) and not bool(truncated)
     assert float(info["reward_terms"]["collision"]) == -50.0
     assert int(new_state.step) == 0  # auto-reset
+    # The radius is a number of the params: a 0.1 m robot there is clear of the wall.
+    thinner = params._replace(robot=params.robot._replace(radius=jnp.float32(0.1)))
+    _, _, _, terminated, _, info = jitted.step(env)(key, state, jnp.zeros(2), thinner)
+    assert not bool(info["collision"]) and not bool(terminated) and float(info["clearance"]) > 0.1
 
 
 def test_a_collision_in_the_step_that_reaches_the_goal_is_a_collision(env7):
@@ -384,7 +388,7 @@ def test_refresh_replaces_round_robin_and_rebuild_switches_stage(env7):
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[slots], levels)
 
     fresh = env_lib.refresh_pool(env, jax.random.PRNGKey(9), params, 2, batch=3)
-    drawn = build(jax.random.PRNGKey(9), params.stages, params.stage).levels
+    drawn = build(jax.random.PRNGKey(9), env_lib.level_numbers(params), params.stage).levels
     old, new = params.pool.levels, fresh.pool.levels
     assert int(params.pool.cursor) == 0 and int(fresh.pool.cursor) == 2
     assert tree_equal(levels_at(new, [0, 1]), levels_at(drawn, [0, 1]))
@@ -393,7 +397,7 @@ def test_refresh_replaces_round_robin_and_rebuild_switches_stage(env7):
 
     wrapped = env_lib.refresh_pool(env, jax.random.PRNGKey(5), params._replace(
         pool=params.pool._replace(cursor=jnp.int32(size - 1))), 3, batch=3)
-    drawn = build(jax.random.PRNGKey(5), params.stages, params.stage).levels
+    drawn = build(jax.random.PRNGKey(5), env_lib.level_numbers(params), params.stage).levels
     assert int(wrapped.pool.cursor) == 2
     assert tree_equal(levels_at(wrapped.pool.levels, [size - 1, 0, 1]), levels_at(drawn, [0, 1, 2]))
     assert tree_equal(levels_at(wrapped.pool.levels, np.arange(2, size - 1)), levels_at(old, np.arange(2, size - 1)))
@@ -401,7 +405,8 @@ def test_refresh_replaces_round_robin_and_rebuild_switches_stage(env7):
     rebuilt = env_lib.rebuild_pool(env, jax.random.PRNGKey(1), fresh, jnp.int32(3), batch=3)
     assert int(rebuilt.stage) == 3 and int(rebuilt.pool.cursor) == 0
     assert (np.asarray(rebuilt.pool.levels.stage) == 3).all() and bool(rebuilt.pool.levels.valid.all())
-    assert tree_equal(rebuilt.pool.levels, build(jax.random.PRNGKey(1), params.stages, jnp.int32(3)).levels)
+    assert tree_equal(rebuilt.pool.levels,
+                      build(jax.random.PRNGKey(1), env_lib.level_numbers(params), jnp.int32(3)).levels)
     with pytest.raises(ValueError, match="count"):
         env_lib.refresh_pool(env, jax.random.PRNGKey(9), params, size + 1)
 

@@ -45,8 +45,8 @@ def pools():
     """An 8-level pool of every stage, from one compiled builder."""
     cfg = EnvConfig(pool_size=8).validate()
     build = env_lib.pool_builder(cfg)
-    stages = env_lib.stage_table(cfg)
-    return cfg, {s: jax.device_get(build(jax.random.PRNGKey(s), stages, jnp.int32(s)).levels) for s in range(1, 8)}
+    numbers = env_lib.level_numbers(env_lib.NavEnv(cfg).params_without_pool())
+    return cfg, {s: jax.device_get(build(jax.random.PRNGKey(s), numbers, jnp.int32(s)).levels) for s in range(1, 8)}
 
 
 def test_every_level_is_valid_and_connected(pools):
@@ -153,9 +153,11 @@ def test_the_obstacle_sampler_places_as_many_obstacles_as_asked_no_larger_than_t
     a box of half-sides, at most obstacle_radius_max (0.6 m): no more cells than a 1.2 m square's. (An
     obstacle may lie partly beyond the map's edge, so no lower bound but one cell.)"""
     cfg = EnvConfig().map
+    numbers = maps.MapNumbers.from_config(cfg, EnvConfig().robot.radius)
     most = (2 * cfg.obstacle_radius_max / cfg.resolution + 1) ** 2
     for count, seed in ((0, 0), (5, 1), (cfg.max_static, 2)):
-        slots = np.asarray(maps._static_obstacles(jax.random.PRNGKey(seed), cfg, jnp.float32(20.0), jnp.int32(count)))
+        slots = np.asarray(maps._static_obstacles(jax.random.PRNGKey(seed), cfg, numbers, jnp.float32(20.0),
+                                                  jnp.int32(count)))
         cells = slots.reshape(cfg.max_static, -1).sum(axis=1)
         assert (cells[count:] == 0).all() and (cells[:count] > 0).all(), (count, cells)
         assert (cells[:count] <= most).all(), (count, cells[:count])
@@ -166,17 +168,17 @@ def test_grids_hold_the_stage_rows_obstacle_counts():
     an outdoor level's known layer is its border and the sampler's `known_static` obstacles, its occupied
     layer adds the sampler's `unknown_static` ones, from the same keys."""
     cfg = EnvConfig()
-    table = env_lib.stage_table(cfg)
+    table, numbers = env_lib.stage_table(cfg), maps.MapNumbers.from_config(cfg.map, cfg.robot.radius)
     for stage in (3, 7):
         row = level_pool.stage_row(table, jnp.int32(stage))
         assert int(row.map_kind) == OUTDOOR and int(row.known_static) > 3 and int(row.unknown_static) > 3
         key = jax.random.PRNGKey(stage)
-        grids = maps.generate_grids(key, cfg.map, row)
+        grids = maps.generate_grids(key, cfg.map, numbers, row)
         _, k_known, k_unknown = jax.random.split(key, 3)
         side = row.size.astype(jnp.float32) * cfg.map.resolution
-        known = maps._area_mask(cfg.map, row.size) | maps._static_obstacles(k_known, cfg.map, side,
+        known = maps._area_mask(cfg.map, row.size) | maps._static_obstacles(k_known, cfg.map, numbers, side,
                                                                              row.known_static).any(0)
-        unknown = maps._static_obstacles(k_unknown, cfg.map, side, row.unknown_static).any(0)
+        unknown = maps._static_obstacles(k_unknown, cfg.map, numbers, side, row.unknown_static).any(0)
         np.testing.assert_array_equal(np.asarray(grids.known), np.asarray(known))
         np.testing.assert_array_equal(np.asarray(grids.occupied), np.asarray(known | unknown))
 

@@ -56,7 +56,7 @@ class TinyNetwork(NamedTuple):
     obs: jax.Array  # [9 steps, 3 environments, 36 beams + 104]
     forward: Any  # jitted ppo.sequence_forward(net, params, carry, obs, start)
     apply: Any  # jitted net.apply(params, carry, obs, start)
-    loss: Any  # jitted ppo.ppo_loss(net, params, carry, batch, advantages, targets, PPOConfig(), hyper)
+    loss: Any  # jitted ppo.ppo_loss(net, params, carry, batch, advantages, targets, hyper)
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +69,7 @@ def network() -> TinyNetwork:
     obs = jnp.abs(jax.random.normal(jax.random.PRNGKey(0), (9, 3, 36 + 104)))
     params = jax.jit(net.init)(jax.random.PRNGKey(1), networks.initial_carry(cfg, (3,)), obs[0], jnp.zeros(3, bool))
     forward = jax.jit(lambda p, c, o, s: ppo.sequence_forward(net, p, c, o, s))
-    loss = jax.jit(lambda p, c, b, a, t, h: ppo.ppo_loss(net, p, c, b, a, t, PPOConfig(), h))
+    loss = jax.jit(lambda p, c, b, a, t, h: ppo.ppo_loss(net, p, c, b, a, t, h))
     return TinyNetwork(net, cfg, params, obs, forward, jax.jit(net.apply), loss)
 
 
@@ -145,6 +145,12 @@ def test_loss_away_from_the_old_policy_matches_numpy(network):
     assert float(parts["clip_fraction"]) == pytest.approx(clipped.mean(), abs=1e-6)
     assert float(parts["approx_kl"]) == pytest.approx(np.mean((ratio - 1) - log_ratio), rel=1e-3, abs=1e-6)
     assert float(total) == pytest.approx(policy + 0.4 * value_loss - 0.03 * entropy, rel=1e-4, abs=1e-6)
+    # With ppo.normalize_advantages off (a number of the state), the advantages as they are.
+    _, raw = loss(params, carry, batch, jnp.asarray(adv), jnp.asarray(targets),
+                  hp._replace(normalize_advantages=jnp.asarray(False)))
+    raw_policy = -np.mean(np.minimum(ratio * adv, np.clip(ratio, 0.85, 1.15) * adv))
+    assert abs(raw_policy - policy) > 1e-3
+    assert float(raw["policy_loss"]) == pytest.approx(raw_policy, rel=1e-4, abs=1e-6)
 
 
 ROLLOUT_EPISODE_STEPS, ROLLOUT_STEPS = 7, 23  # every environment ends >= 3 episodes in one rollout

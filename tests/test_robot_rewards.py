@@ -13,7 +13,7 @@ from holonav_jax import observations, rewards, robot
 from holonav_jax.config import RewardConfig
 from tests import oracles
 
-LIMITS = robot.RobotLimits(*(jnp.float32(v) for v in (0.0, 1.0, 2.0, 0.3, 0.1)))
+LIMITS = robot.RobotLimits(*(jnp.float32(v) for v in (0.0, 1.0, 2.0, 0.3, 0.1, 0.3)))
 
 
 def test_straight_and_arc_integration():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import math
 import os
 import shutil
 import subprocess
@@ -106,7 +107,7 @@ def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_progr
 
 
 # Every number the training state holds, changed: PPO, optimizer, curriculum, reward (its switches too),
-# robot, episode, plan and the stage table.
+# robot, episode, plan, the stage table, the map generator and the crowd.
 OTHER_NUMBERS = [
     "ppo.learning_rate=1e-3", "ppo.adam_eps=1e-6", "ppo.max_grad_norm=0.7", "ppo.gamma=0.95", "ppo.gae_lambda=0.9",
     "ppo.clip_epsilon=0.3", "ppo.entropy_coef=0.01", "ppo.value_coef=0.5", "ppo.reward_scale=0.5",
@@ -125,7 +126,15 @@ OTHER_NUMBERS = [
     "env.stages.dynamic=[1,0,0,0,10,13,16]", "env.stages.dynamic_speed_min=[0.2,0.3,0.3,0.3,0.3,0.3,0.3]",
     "env.stages.dynamic_speed_max=[0.5,0.6,0.6,0.6,0.6,0.6,0.6]",
     "env.stages.goal_distance_min=[2.5,3,4,4,4,4,4]", "env.stages.goal_distance_max=[8,11,15,15,15,15,15]",
-    "env.stages.cluster_spread=[0.5,0,0,0,0,0,0]"]
+    "env.stages.cluster_spread=[0.5,0,0,0,0,0,0]", "ppo.normalize_advantages=false", "env.robot.radius=0.25",
+    "env.map.obstacle_radius_min=0.25", "env.map.obstacle_radius_max=0.5", "env.map.box_fraction=0.4",
+    "env.map.wall_thickness=0.3", "env.map.door_width=1.2", "env.map.wall_jitter=0.1", "env.map.room_min=3.5",
+    "env.map.mixed_room_fraction=0.6", "env.map.spawn_margin=0.25", "env.map.start_jitter=0.4",
+    "env.map.spawn_clearance=0.55", "env.map.max_generation_attempts=12", "env.map.cluster_margin=0.25",
+    "env.crowd.radius_min=0.25", "env.crowd.radius_max=0.35", "env.crowd.relaxation_time=0.6",
+    "env.crowd.agent_strength=2.5", "env.crowd.agent_range=0.35", "env.crowd.wall_strength=3.5",
+    "env.crowd.wall_range=0.25", "env.crowd.target_tolerance=0.35", "env.crowd.stuck_steps=80",
+    "env.crowd.robot_clearance=1.2"]
 # Each of these number leaves changes (the episode length changes the pool reserve too); `eval_mode` is set
 # by the evaluation, not by a config.
 NOT_A_CONFIG_NUMBER = {".env_params.eval_mode"}
@@ -135,8 +144,9 @@ NOT_IN_THE_CHUNK = ["seed=4", "env.pool_seed=3", "network.initial_log_std=-1.0",
                     "network.critic_init_scale=0.5", "total_steps=99999", "checkpoint_every=3", "keep_checkpoints=2",
                     "progress=log", "name=other", "runs_dir=elsewhere"]
 # Every other setting is compiled into the program, so changing it recompiles: array shapes and loop
-# lengths, and (config.py's docstring says so) a few numbers the program closes over. Listed so that a new
-# setting must be put in one of the classes: a number a user sweeps belongs in the state (OTHER_NUMBERS).
+# lengths, and the one number the program closes over, the network's input scale (a trained policy is tied
+# to it as to its sizes). Listed so that a new setting must be put in one of the classes: a number a user
+# sweeps belongs in the state (OTHER_NUMBERS).
 SHAPES_AND_STRUCTURE = {
     "agent", "env.agent", "env.stage", "preset", "resume", "init_from", "num_seeds", "num_envs", "updates_per_chunk",
     "network.scan_groups", "network.scan_channels", "network.scan_features", "network.scan_encoder",
@@ -144,16 +154,10 @@ SHAPES_AND_STRUCTURE = {
     "ppo.num_minibatches", "ppo.anneal_learning_rate", "curriculum.refresh_levels", "env.pool_size",
     "env.laser.num_beams", "env.laser.max_march_iters", "env.laser.max_range", "env.map.resolution", "env.map.size",
     "env.map.max_static", "env.map.max_walls", "env.map.num_spawn_points", "env.map.num_clusters",
-    "env.map.max_generation_attempts", "env.crowd.max_dynamic", "env.crowd.stuck_steps", "env.robot.clearance_range",
+    "env.crowd.max_dynamic", "env.robot.clearance_range",
     "env.plan.max_points", "env.plan.num_waypoints", "env.plan.waypoint_spacing", "env.plan.search_window",
     "env.plan.search_behind", "env.plan.replan_cells_per_step"}
-CLOSED_OVER_NUMBERS = {
-    "network.distance_scale", "ppo.normalize_advantages", "env.robot.radius", "env.map.obstacle_radius_min",
-    "env.map.obstacle_radius_max", "env.map.box_fraction", "env.map.wall_thickness", "env.map.door_width",
-    "env.map.wall_jitter", "env.map.room_min", "env.map.mixed_room_fraction", "env.map.spawn_margin",
-    "env.map.start_jitter", "env.map.spawn_clearance", "env.map.cluster_margin", "env.crowd.radius_min",
-    "env.crowd.radius_max", "env.crowd.relaxation_time", "env.crowd.agent_strength", "env.crowd.agent_range",
-    "env.crowd.wall_strength", "env.crowd.wall_range", "env.crowd.target_tolerance", "env.crowd.robot_clearance"}
+CLOSED_OVER_NUMBERS = {"network.distance_scale"}
 
 
 def test_every_setting_is_a_number_of_the_state_or_named_as_compiled_in():
@@ -241,9 +245,15 @@ def test_a_complete_sample_without_success_keeps_the_stage(tiny_program):
 def test_a_decision_arms_only_episodes_that_start_after_it(tiny_program):
     """The fair sample: at a decision only the environments whose episode starts right then are armed
     (an episode already running would be counted with its head start, a bias towards long episodes).
-    Episodes of 6 steps against rollouts of 16 end mid-rollout, so some run across each decision."""
+    Episodes of 6 steps against rollouts of 16 end mid-rollout, so some run across each decision; half
+    the environments start 4 steps into theirs, so that (collisions aside) their episodes start at the
+    end of the chunk's 32 steps and the others' do not."""
     prog, state, chunk, _ = tiny_program
     short = _short_episodes_one_per_env(prog, state, 6)
+    env_state = short.rollout.env_state
+    head_start = jnp.where(jnp.arange(prog.cfg.num_envs) % 2 == 1, 4, 0).astype(env_state.step.dtype)
+    short = short._replace(rollout=short.rollout._replace(
+        env_state=env_state._replace(step=jnp.broadcast_to(head_start, env_state.step.shape))))
     new, metrics = chunk(short)
     assert np.all(np.asarray(metrics["sample_episodes"]) == prog.cfg.num_envs)  # a decision every update
     start = np.asarray(new.rollout.start)
@@ -507,6 +517,54 @@ def test_a_checkpoint_that_does_not_fit_names_its_arrays_before_restoring(tmp_pa
     store.close()
 
 
+# Numbers that joined the training state after checkpoints had been written (they were compiled in).
+NUMBERS_OLDER_CHECKPOINTS_LACK = ("env_params.map", "env_params.crowd", "env_params.robot.radius",
+                                  "hyper.ppo.normalize_advantages", "opt_state.hyperparams.adam_eps")
+
+
+def test_a_checkpoint_written_before_numbers_joined_the_state_restores_with_the_configs(tiny_program, tmp_path):
+    """A checkpoint as older code wrote it, without the numbers it compiled in, restores to the state with
+    those numbers taken from the config (`trainer.number_leaves`), bit for bit; without them it is refused
+    as another structure, and so is one that lacks anything but config numbers."""
+    import orbax.checkpoint as ocp
+
+    from holonav_jax import checkpoint
+
+    prog, _, _, (trained, _) = tiny_program
+    store = checkpoint.Store(tmp_path / "checkpoints", keep=3)
+    store.save(1, trained)
+    own = ocp.StandardCheckpointHandler().metadata(store.directory / "1" / checkpoint.ITEM).tree
+    values = {checkpoint.leaf_name(path): x for path, x in jax.tree_util.tree_leaves_with_path(trained)}
+
+    def written_without(names):
+        older = jax.tree_util.tree_map(lambda leaf: values[leaf.name], own)
+        for name in names:
+            *parents, last = name.split(".")
+            node = older
+            for part in parents:
+                node = node[part]
+            del node[last]
+        return older
+
+    store.save(2, written_without(NUMBERS_OLDER_CHECKPOINTS_LACK))
+    store.save(3, written_without([*NUMBERS_OLDER_CHECKPOINTS_LACK, "curriculum.episodes"]))
+    abstract = jax.eval_shape(lambda: trained)
+    shardings = trainer.state_shardings(prog, abstract)
+    lacking = trainer.number_leaves(prog, SEEDS)
+    assert {"env_params.map.door_width", "env_params.crowd.stuck_steps", "hyper.ppo.normalize_advantages",
+            "opt_state.hyperparams.learning_rate", "env_params.stages.size"} <= lacking.keys()
+    assert not any(".pool." in name or name == "env_params.stage" for name in lacking)  # drawn, not configured
+    assert tree_equal(store.restore(2, abstract, shardings, lacking), trained)
+    with pytest.raises(checkpoint.CheckpointError, match="another structure"):
+        store.restore(2, abstract, shardings)
+    with pytest.raises(checkpoint.CheckpointError, match="another structure"):
+        store.restore(2, abstract, shardings,
+                      {k: v for k, v in lacking.items() if not k.startswith("env_params.crowd.")})
+    with pytest.raises(checkpoint.CheckpointError, match="another structure"):
+        store.restore(3, abstract, shardings, lacking)
+    store.close()
+
+
 def test_pool_reserve_must_fit_the_pool():
     with pytest.raises(ValueError, match="curriculum.refresh_levels"):
         validate(cli.parse(TrainConfig, ["curriculum.refresh_levels=4", "env.pool_size=16"]).with_env_resolved())
@@ -725,8 +783,9 @@ def test_cli_writes_config_metrics_checkpoints(cli_runs):
         assert [int(r["env_steps"]) for r in rows if int(r["seed"]) == seed] == [256 * (u + 1) for u in range(UPDATES)]
     assert len(rows) == UPDATES * SEEDS and set(train.METRIC_COLUMNS) == set(rows[0])
     for r in rows:
-        assert 0.0 <= float(r["success_rate"] or 0) <= 1.0 and np.isfinite(float(r["loss"]))
-        assert float(r["steps_per_s"]) > 0
+        rate = float(r["success_rate"])
+        assert 0.0 <= rate <= 1.0 if int(r["episodes"]) else math.isnan(rate)  # no episode ended: no rate
+        assert np.isfinite(float(r["loss"])) and float(r["steps_per_s"]) > 0
     assert _saved(run)[-1] == UPDATES
     assert (run / "stage_history.csv").read_text().splitlines() == ["seed,update,env_steps,from_stage,to_stage"]
     assert f"done: {UPDATES} updates" in steps["end"]["out"]
@@ -1139,7 +1198,7 @@ def test_a_changed_number_reuses_the_compiled_init():
         keys = jax.vmap(jax.random.PRNGKey)(np.arange(1))
         pools = jax.eval_shape(lambda k: trainer.build_pools(prog, k), keys)
         builder = env_lib.pool_builder(prog.env.config).lower(
-            keys[0], env_lib.stage_table(prog.env.config), jnp.int32(1)).as_text()
+            keys[0], env_lib.level_numbers(prog.env.params_without_pool()), jnp.int32(1)).as_text()
         return jitted.lower(keys, pools, numbers).as_text(), builder, numbers
 
     base, base_builder, numbers = lowered([])

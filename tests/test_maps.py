@@ -148,6 +148,18 @@ def test_layers_and_map_kinds(pools):
     assert mixed[:, :, :60].mean() > mixed[:, :, 90:].mean()
 
 
+def test_the_start_clearance_is_the_double_sum_that_levels_were_drawn_with():
+    """radius + spawn_margin summed in double, then float32 (0.45), as when both were compiled in; their
+    float32 sum is one ulp more (0.45000002), the distance of a cell centre 4.5 cells from an obstacle,
+    which would then no longer be a free start or goal, so levels drawn before would change."""
+    numbers = maps.MapNumbers.from_config(EnvConfig().map, 0.3)
+    assert np.float32(numbers.start_clearance) == np.float32(0.45) != np.float32(0.3) + np.float32(0.15)
+    wall = np.zeros((12, 12), bool)
+    wall[:, 0] = True
+    distance = np.asarray(maps.distance_transform(jnp.asarray(wall), 0.1))
+    assert distance[5, 5] == np.float32(0.3) + np.float32(0.15) and distance[5, 5] > numbers.start_clearance
+
+
 def test_the_obstacle_sampler_places_as_many_obstacles_as_asked_no_larger_than_the_range():
     """`count` of the `max_static` slots hold an obstacle, the rest nothing; each is a circle of radius, or
     a box of half-sides, at most obstacle_radius_max (0.6 m): no more cells than a 1.2 m square's. (An

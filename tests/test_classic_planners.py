@@ -84,3 +84,40 @@ def test_dwa_chooses_within_its_dynamic_window_and_turns_towards_a_plan_to_its_l
         w_lo, w_hi = max(-rc.omega_max, w0 - cfg.acc_lim_theta * dt), min(rc.omega_max, w0 + cfg.acc_lim_theta * dt)
         assert v_lo - 1e-6 <= action[0] <= v_hi + 1e-6 and w_lo - 1e-6 <= action[1] <= w_hi + 1e-6, (v0, w0, action)
         assert action[1] == pytest.approx(w_hi, abs=1e-6), (v0, w0, action)  # the hardest left turn it can
+
+
+def test_mppi_weights_its_samples_by_the_control_cost_alone_when_the_other_costs_are_off(empty_world):
+    """With the goal, path, obstacle and collision weights 0, one MPPI step is, in numpy on the same noise:
+    perturbations clipped to the limits, costs gamma * sum(U eps / std^2), softmax weights at temperature
+    lambda, U + sum_k w_k eps_k clipped, its first control applied and the sequence shifted. A larger
+    gamma (against 0: equal weights) changes the step, so the control cost is what decides it."""
+    from holonav_jax.baselines import mppi
+
+    env, params, obs, state, ctx = _free_situation(empty_world, (0.3, 0.0), np.stack(
+        [5.0 + 0.1 * np.arange(1, 41), np.full(40, 5.0)], axis=1))
+    rc = env.config.robot
+    low, high = np.array([rc.v_min, -rc.omega_max]), np.array([rc.v_max, rc.omega_max])
+
+    def one_step(gamma):
+        cfg = mppi.MPPIConfig(samples=16, horizon=5, gamma=gamma, w_goal=0.0, w_path=0.0, w_obstacle=0.0,
+                              w_collision=0.0)
+        _, init, act = mppi.make(env, cfg)
+        start = jax.tree_util.tree_map(lambda x: x[0], init(1))
+        nominal = np.tile(np.array([0.4, 0.5], np.float32), (cfg.horizon, 1))
+        start = start._replace(nominal=jnp.asarray(nominal))
+        action, after = act(ctx, start, obs, state, params)
+
+        std = np.array([cfg.v_std, cfg.omega_std])
+        _, k_noise = jax.random.split(start.key)
+        noise = std * np.asarray(jax.random.normal(k_noise, (cfg.samples, cfg.horizon, 2)))
+        eps = np.clip(nominal + noise, low, high) - nominal
+        cost = gamma * np.sum(nominal * eps / std**2, axis=(1, 2))
+        weights = np.exp(-(cost - cost.min()) / cfg.temperature)
+        weights /= weights.sum()
+        want = np.clip(nominal + np.einsum("k,khc->hc", weights, eps), low, high)
+        np.testing.assert_allclose(np.asarray(action), want[0], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(after.nominal), np.concatenate([want[1:], want[-1:]]), rtol=1e-5,
+                                   atol=1e-6)
+        return want
+
+    assert np.abs(one_step(2.0) - one_step(0.0)).max() > 1e-3

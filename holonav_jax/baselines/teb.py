@@ -44,6 +44,7 @@ import jax.numpy as jnp
 
 from holonav_jax import robot as robot_lib
 from holonav_jax.baselines import common
+from holonav_jax.config import RobotConfig
 from holonav_jax.env import EnvParams, EnvState, NavEnv
 
 
@@ -117,103 +118,140 @@ def bilinear(field: jax.Array, xy: jax.Array, resolution: float) -> jax.Array:
     return (1 - fv) * ((1 - fu) * f00 + fu * f01) + fv * ((1 - fu) * f10 + fu * f11)
 
 
+def _pose_count(z: jax.Array) -> int:
+    """N, the band's pose count, of the band vector z (see `pack`: 3 (N - 2) + 1 + (N - 1) = 4N - 6)."""
+    return (z.shape[0] + 6) // 4
+
+
+def pack(band: jax.Array, log_dt: jax.Array) -> jax.Array:
+    """f32[4N - 6] z = (interior poses (N-2) x 3, last heading, log dT (N-1)): what the optimiser moves.
+    The first pose (the robot) and the last position (the local goal) are fixed; the final heading is
+    free, as the task has no goal orientation."""
+    return jnp.concatenate([band[1:-1].reshape(-1), band[-1, 2:], log_dt])
+
+
+def unpack(z: jax.Array, start: jax.Array, end_xy: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(poses f32[N, 3] (m, m, rad), log dT f32[N - 1] (log s)) of z, `start` the first pose and `end_xy`
+    the last position."""
+    n = _pose_count(z)
+    n_pose = 3 * (n - 2) + 1
+    interior = z[: 3 * (n - 2)].reshape(n - 2, 3)
+    last = jnp.concatenate([end_xy, z[n_pose - 1: n_pose]])
+    return jnp.concatenate([start[None], interior, last[None]], axis=0), z[n_pose:]
+
+
+def band_velocities(poses: jax.Array, dts: jax.Array, forward_sign_sharpness: float):
+    """(v f32[N - 1] m/s, omega f32[N - 1] rad/s) of each segment of the band: v the chord over dT with a
+    smooth sign of its forward motion along the segment's first heading, omega the heading change over dT."""
+    chord = poses[1:, :2] - poses[:-1, :2]
+    th = poses[:, 2]
+    forward = chord[:, 0] * jnp.cos(th[:-1]) + chord[:, 1] * jnp.sin(th[:-1])
+    dist = jnp.sqrt(jnp.sum(chord**2, axis=-1) + 1e-9)
+    v = jnp.tanh(forward_sign_sharpness * forward) * dist / dts
+    w = robot_lib.wrap_angle(th[1:] - th[:-1]) / dts
+    return v, w
+
+
+def band_residuals(z: jax.Array, start: jax.Array, end_xy: jax.Array, v0: jax.Array, w0: jax.Array,
+                   clearance_of, cfg: TEBConfig, rc: RobotConfig) -> jax.Array:
+    """f32[...]: the weighted residual vector of the band `z` (see `pack`; each block sqrt(weight) x TEB's
+    penalty, in the order of the module docstring), `start` the robot's pose, `end_xy` the local goal,
+    (`v0`, `w0`) the robot's velocity (m/s, rad/s; the first segment's acceleration starts from it) and
+    `clearance_of` (K, 2) -> (K,) the distance (m) from points to the nearest obstacle."""
+    eps = cfg.penalty_epsilon
+    poses, log_dt = unpack(z, start, end_xy)
+    dts = jnp.exp(log_dt)
+    interior = poses[1:-1]
+    chord = poses[1:, :2] - poses[:-1, :2]
+    th = poses[:, 2]
+    c, s = jnp.cos(th), jnp.sin(th)
+    nh = (c[:-1] + c[1:]) * chord[:, 1] - (s[:-1] + s[1:]) * chord[:, 0]
+    forward = chord[:, 0] * c[:-1] + chord[:, 1] * s[:-1]
+    v, w = band_velocities(poses, dts, cfg.forward_sign_sharpness)
+    v_all = jnp.concatenate([v0[None], v])
+    w_all = jnp.concatenate([w0[None], w])
+    dt_pairs = jnp.concatenate([dts[:1], 0.5 * (dts[:-1] + dts[1:])])
+    acc_v = (v_all[1:] - v_all[:-1]) / dt_pairs
+    acc_w = (w_all[1:] - w_all[:-1]) / dt_pairs
+    clearance = clearance_of(interior[:, :2]) - rc.radius
+    sq = jnp.sqrt
+    return jnp.concatenate([
+        sq(cfg.weight_optimaltime) * dts,
+        sq(cfg.weight_kinematics_nh) * nh,
+        sq(cfg.weight_kinematics_forward_drive) * jnp.maximum(-forward, 0.0),
+        sq(cfg.weight_max_vel_x) * _bound_to_interval(v, -cfg.v_back, rc.v_max, eps),
+        sq(cfg.weight_max_vel_theta) * _bound_to_interval(w, -rc.omega_max, rc.omega_max, eps),
+        sq(cfg.weight_acc_lim_x) * _bound_to_interval(acc_v, -cfg.acc_lim_x, cfg.acc_lim_x, eps),
+        sq(cfg.weight_acc_lim_theta) * _bound_to_interval(acc_w, -cfg.acc_lim_theta, cfg.acc_lim_theta, eps),
+        sq(cfg.weight_obstacle) * _bound_from_below(clearance, cfg.min_obstacle_dist, eps),
+        sq(cfg.weight_inflation) * _bound_from_below(clearance, cfg.inflation_dist, 0.0),
+    ])
+
+
+def optimise(z: jax.Array, residuals_of, cfg: TEBConfig) -> tuple[jax.Array, jax.Array]:
+    """`cfg.iterations` Levenberg-Marquardt steps on `residuals_of(z)` from z: (z, cost = the sum of its
+    squared residuals). A step is kept only if it lowers the cost (so the cost never rises); the log
+    intervals are clipped to [log_interval_min, log_interval_max]."""
+    n_pose = 3 * (_pose_count(z) - 2) + 1  # the log intervals start here
+    f = residuals_of
+
+    def step(carry, _):
+        z, cost, mu = carry
+        r = f(z)
+        jac = jax.jacfwd(f)(z)
+        jtj = jac.T @ jac
+        lhs = jtj + mu * jnp.diag(jnp.diag(jtj)) + 1e-6 * jnp.eye(z.shape[0])
+        candidate = z - jnp.linalg.solve(lhs, jac.T @ r)
+        candidate = candidate.at[n_pose:].set(jnp.clip(candidate[n_pose:], cfg.log_interval_min,
+                                                             cfg.log_interval_max))
+        new_cost = jnp.sum(f(candidate) ** 2)
+        better = jnp.isfinite(new_cost) & (new_cost < cost)
+        return (jnp.where(better, candidate, z), jnp.where(better, new_cost, cost),
+                jnp.where(better, mu / cfg.damping_factor, mu * cfg.damping_factor)), None
+
+    cost0 = jnp.sum(f(z) ** 2)
+    (z, cost, _), _ = jax.lax.scan(step, (z, cost0, jnp.float32(cfg.damping)), None, length=cfg.iterations)
+    return z, cost
+
+
+def band_along(pose: jax.Array, pts: jax.Array, end: jax.Array, offset: jax.Array, num_poses: int,
+               v_max: float, min_dt: float) -> tuple[jax.Array, jax.Array]:
+    """(poses f32[N, 3], log dT f32[N - 1]): N poses spaced evenly along the polyline `pts` (M, 2) from its
+    point nearest the robot to its point nearest `end`, the first pose the robot's and the last `end`;
+    pushed `offset` m sideways (a sine bump, zero at both ends); headings along the band; dT the time
+    at `v_max` (at least `min_dt` s)."""
+    n = num_poses
+    seg = jnp.linalg.norm(pts[1:] - pts[:-1], axis=-1)
+    cum = jnp.concatenate([jnp.zeros(1), jnp.cumsum(seg)]) + 1e-6 * jnp.arange(pts.shape[0])  # increasing
+    s0 = cum[jnp.argmin(jnp.linalg.norm(pts - pose[:2], axis=-1))]
+    s1 = jnp.maximum(cum[jnp.argmin(jnp.linalg.norm(pts - end[:2], axis=-1))], s0)
+    s = jnp.linspace(s0, s1, n)
+    xy = jnp.stack([jnp.interp(s, cum, pts[:, 0]), jnp.interp(s, cum, pts[:, 1])], axis=-1)
+    xy = xy.at[0].set(pose[:2]).at[-1].set(end[:2])
+    chord = end[:2] - pose[:2]
+    normal = jnp.stack([-chord[1], chord[0]]) / jnp.maximum(jnp.linalg.norm(chord), 1e-6)
+    xy = xy + offset * jnp.sin(jnp.pi * jnp.linspace(0.0, 1.0, n))[:, None] * normal
+    d = jnp.diff(xy, axis=0)
+    th = jnp.concatenate([pose[2:], jnp.arctan2(d[1:, 1], d[1:, 0]), end[2:]])
+    log_dt = jnp.log(jnp.maximum(jnp.linalg.norm(d, axis=-1) / v_max, min_dt))
+    return jnp.concatenate([xy, th[:, None]], axis=-1), log_dt
+
+
 def make(env: NavEnv, cfg: TEBConfig = TEBConfig()):
     """(prepare, init, act) of the TEB-like planner for `env` (see `evaluate.Policy`)."""
     rc = env.config.robot
     res = env.config.map.resolution
     n = cfg.num_poses
-    eps = cfg.penalty_epsilon
 
     def init(batch: int) -> TEBState:
         return TEBState(band=jnp.zeros((batch, n, 3)), log_dt=jnp.zeros((batch, n - 1)),
                         valid=jnp.zeros(batch, bool))
 
-    n_pose = 3 * (n - 2) + 1  # free pose variables: the interior poses and the last pose's heading
-
-    def pack(band, log_dt):
-        """z = (interior poses (N-2) x 3, last heading, log dT (N-1)): what the optimiser moves. The first
-        pose (the robot) and the last position (the local goal) are fixed; the final heading is free,
-        as the task has no goal orientation."""
-        return jnp.concatenate([band[1:-1].reshape(-1), band[-1, 2:], log_dt])
-
-    def unpack(z, start, end_xy):
-        """(poses [N, 3], log dT [N - 1]) of z."""
-        interior = z[: 3 * (n - 2)].reshape(n - 2, 3)
-        last = jnp.concatenate([end_xy, z[n_pose - 1: n_pose]])
-        return jnp.concatenate([start[None], interior, last[None]], axis=0), z[n_pose:]
-
     def residuals(z, start, end_xy, v0, w0, clearance_of):
-        """Weighted residual vector of the band `z` (see `pack`)."""
-        poses, log_dt = unpack(z, start, end_xy)
-        dts = jnp.exp(log_dt)
-        interior = poses[1:-1]
-        chord = poses[1:, :2] - poses[:-1, :2]
-        th = poses[:, 2]
-        c, s = jnp.cos(th), jnp.sin(th)
-        nh = (c[:-1] + c[1:]) * chord[:, 1] - (s[:-1] + s[1:]) * chord[:, 0]
-        forward = chord[:, 0] * c[:-1] + chord[:, 1] * s[:-1]
-        dist = jnp.sqrt(jnp.sum(chord**2, axis=-1) + 1e-9)
-        v = jnp.tanh(cfg.forward_sign_sharpness * forward) * dist / dts
-        w = robot_lib.wrap_angle(th[1:] - th[:-1]) / dts
-        v_all = jnp.concatenate([v0[None], v])
-        w_all = jnp.concatenate([w0[None], w])
-        dt_pairs = jnp.concatenate([dts[:1], 0.5 * (dts[:-1] + dts[1:])])
-        acc_v = (v_all[1:] - v_all[:-1]) / dt_pairs
-        acc_w = (w_all[1:] - w_all[:-1]) / dt_pairs
-        clearance = clearance_of(interior[:, :2]) - rc.radius
-        sq = jnp.sqrt
-        return jnp.concatenate([
-            sq(cfg.weight_optimaltime) * dts,
-            sq(cfg.weight_kinematics_nh) * nh,
-            sq(cfg.weight_kinematics_forward_drive) * jnp.maximum(-forward, 0.0),
-            sq(cfg.weight_max_vel_x) * _bound_to_interval(v, -cfg.v_back, rc.v_max, eps),
-            sq(cfg.weight_max_vel_theta) * _bound_to_interval(w, -rc.omega_max, rc.omega_max, eps),
-            sq(cfg.weight_acc_lim_x) * _bound_to_interval(acc_v, -cfg.acc_lim_x, cfg.acc_lim_x, eps),
-            sq(cfg.weight_acc_lim_theta) * _bound_to_interval(acc_w, -cfg.acc_lim_theta, cfg.acc_lim_theta, eps),
-            sq(cfg.weight_obstacle) * _bound_from_below(clearance, cfg.min_obstacle_dist, eps),
-            sq(cfg.weight_inflation) * _bound_from_below(clearance, cfg.inflation_dist, 0.0),
-        ])
+        return band_residuals(z, start, end_xy, v0, w0, clearance_of, cfg, rc)
 
-    def optimise(z, start, end_xy, v0, w0, clearance_of):
-        """`iterations` LM steps from z: (z, cost = sum of squared residuals)."""
-        f = lambda x: residuals(x, start, end_xy, v0, w0, clearance_of)  # noqa: E731
-
-        def step(carry, _):
-            z, cost, mu = carry
-            r = f(z)
-            jac = jax.jacfwd(f)(z)
-            jtj = jac.T @ jac
-            lhs = jtj + mu * jnp.diag(jnp.diag(jtj)) + 1e-6 * jnp.eye(z.shape[0])
-            candidate = z - jnp.linalg.solve(lhs, jac.T @ r)
-            candidate = candidate.at[n_pose:].set(jnp.clip(candidate[n_pose:], cfg.log_interval_min,
-                                                                 cfg.log_interval_max))
-            new_cost = jnp.sum(f(candidate) ** 2)
-            better = jnp.isfinite(new_cost) & (new_cost < cost)
-            return (jnp.where(better, candidate, z), jnp.where(better, new_cost, cost),
-                    jnp.where(better, mu / cfg.damping_factor, mu * cfg.damping_factor)), None
-
-        cost0 = jnp.sum(f(z) ** 2)
-        (z, cost, _), _ = jax.lax.scan(step, (z, cost0, jnp.float32(cfg.damping)), None, length=cfg.iterations)
-        return z, cost
-
-    def band_along(pose, pts, end, offset):
-        """N poses spaced evenly along the polyline `pts` (M, 2) from its point nearest the robot to
-        its point nearest `end`, the first pose the robot's and the last `end`; pushed `offset` m
-        sideways (a sine bump, zero at both ends); headings along the band; dT at full speed."""
-        seg = jnp.linalg.norm(pts[1:] - pts[:-1], axis=-1)
-        cum = jnp.concatenate([jnp.zeros(1), jnp.cumsum(seg)]) + 1e-6 * jnp.arange(pts.shape[0])  # increasing
-        s0 = cum[jnp.argmin(jnp.linalg.norm(pts - pose[:2], axis=-1))]
-        s1 = jnp.maximum(cum[jnp.argmin(jnp.linalg.norm(pts - end[:2], axis=-1))], s0)
-        s = jnp.linspace(s0, s1, n)
-        xy = jnp.stack([jnp.interp(s, cum, pts[:, 0]), jnp.interp(s, cum, pts[:, 1])], axis=-1)
-        xy = xy.at[0].set(pose[:2]).at[-1].set(end[:2])
-        chord = end[:2] - pose[:2]
-        normal = jnp.stack([-chord[1], chord[0]]) / jnp.maximum(jnp.linalg.norm(chord), 1e-6)
-        xy = xy + offset * jnp.sin(jnp.pi * jnp.linspace(0.0, 1.0, n))[:, None] * normal
-        d = jnp.diff(xy, axis=0)
-        th = jnp.concatenate([pose[2:], jnp.arctan2(d[1:, 1], d[1:, 0]), end[2:]])
-        log_dt = jnp.log(jnp.maximum(jnp.linalg.norm(d, axis=-1) / rc.v_max, cfg.min_dt))
-        return jnp.concatenate([xy, th[:, None]], axis=-1), log_dt
+    def initial_band(pose, pts, end, offset):
+        return band_along(pose, pts, end, offset, n, rc.v_max, cfg.min_dt)
 
     def act(ctx: common.Context, st: TEBState, obs: jax.Array, state: EnvState, params: EnvParams):
         scan = obs[: env.config.laser.num_beams]
@@ -235,11 +273,11 @@ def make(env: NavEnv, cfg: TEBConfig = TEBConfig()):
         sides = jnp.array([1.0, -1.0] * cfg.num_bands)[: cfg.num_bands - 1]  # left, right, left, ...
         # Offsets shrink with the band (near the goal a 0.6 m detour is no alternative, just noise).
         reach = jnp.minimum(jnp.linalg.norm(end[:2] - pose[:2]) / cfg.lookahead, 1.0)
-        fresh = jax.vmap(lambda o: band_along(pose, view.plan, end, o))(cfg.band_offset * reach * sides)
-        centre_band, centre_dt = band_along(pose, view.plan, end, 0.0)
+        fresh = jax.vmap(lambda o: initial_band(pose, view.plan, end, o))(cfg.band_offset * reach * sides)
+        centre_band, centre_dt = initial_band(pose, view.plan, end, 0.0)
         # Warm start: the previous band without the poses the robot has passed, resampled to N poses.
         warm_pts = jnp.concatenate([st.band[:, :2], end[None, :2]], axis=0)
-        kept_band, kept_dt = band_along(pose, warm_pts, end, 0.0)
+        kept_band, kept_dt = initial_band(pose, warm_pts, end, 0.0)
         warm_ok = st.valid & (jnp.linalg.norm(st.band[-1, :2] - end[:2]) < cfg.warm_start_distance)
         warm_band = jnp.where(warm_ok, kept_band, centre_band)
         warm_dt = jnp.where(warm_ok, kept_dt, centre_dt)
@@ -247,7 +285,8 @@ def make(env: NavEnv, cfg: TEBConfig = TEBConfig()):
         dts = jnp.concatenate([warm_dt[None], fresh[1]], axis=0)
         z0 = jax.vmap(pack)(bands, dts)
         v0, w0 = state.velocity[0], state.velocity[1]
-        z, cost = jax.vmap(lambda x: optimise(x, pose, end[:2], v0, w0, clearance_of))(z0)
+        z, cost = jax.vmap(lambda x: optimise(
+            x, lambda y: residuals(y, pose, end[:2], v0, w0, clearance_of), cfg))(z0)
         ratio = jnp.concatenate([jnp.ones(1), cost[1:] / jnp.maximum(cost[0], 1e-9)])
         best = jnp.where(jnp.min(ratio) < cfg.switch_hysteresis, jnp.argmin(ratio), 0)
         band, log_dt = unpack(z[best], pose, end[:2])

@@ -2,12 +2,14 @@
 
 OmegaConf checks every key against the dataclass (unknown keys fail), converts and checks each value
 against the field's type (`num_envs=abc` fails) and names the key in its error. Lists are written
-OmegaConf-style: `network.scan_channels=[32,64]`.
+OmegaConf-style: `network.scan_channels=[32,64]`. The value of a string setting is kept as typed: YAML
+would read `name=no` as False, `name=1e3` as 1000.0 and `planners=@x` as an error.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 from pathlib import Path
 from typing import Any, Sequence
@@ -30,6 +32,21 @@ def _to_plain(node: Any) -> Any:
     return node
 
 
+def _verbatim_strings(base: Any, args: Sequence[str]) -> list[str]:
+    """`args` with the value of every string setting of `base` in YAML double quotes (unless it is quoted
+    already), so that OmegaConf keeps the text as typed instead of reading it as YAML."""
+    out = []
+    for arg in args:
+        key, sep, value = arg.partition("=")
+        try:
+            is_string = isinstance(OmegaConf.select(base, key, default=None), str)
+        except OmegaConfBaseException:  # not a key of the schema: OmegaConf's merge names it below
+            is_string = False
+        quoted = len(value) >= 2 and value[0] == value[-1] and value[0] in "'\""
+        out.append(f"{key}={json.dumps(value)}" if sep and is_string and not quoted else arg)
+    return out
+
+
 def parse(schema: type, args: Sequence[str], defaults: dict[str, Any] | Any = None) -> Any:
     """An instance of `schema` with `defaults` and then `args` (`key=value`) applied. `defaults` is a dict
     of dotted keys (a preset) or an instance of `schema` (a saved run's config, its strings as they are)."""
@@ -38,6 +55,8 @@ def parse(schema: type, args: Sequence[str], defaults: dict[str, Any] | Any = No
     for arg in args:
         if "=" not in arg:
             raise UsageError(f"argument {arg!r} is not key=value (see --help)")
+    args = _verbatim_strings(base, args)
+    for arg in args:
         try:  # OmegaConf reads each value as YAML and lets YAML's errors through without the key
             OmegaConf.from_dotlist([arg])
         except yaml.YAMLError as err:
@@ -49,7 +68,7 @@ def parse(schema: type, args: Sequence[str], defaults: dict[str, Any] | Any = No
         if dataclasses.is_dataclass(defaults):
             base = OmegaConf.merge(base, OmegaConf.structured(defaults))
         elif defaults:
-            dotlist = [f"{k}={_dotlist_value(v)}" for k, v in defaults.items()]
+            dotlist = _verbatim_strings(base, [f"{k}={_dotlist_value(v)}" for k, v in defaults.items()])
             base = OmegaConf.merge(base, OmegaConf.from_dotlist(dotlist))
         merged = OmegaConf.merge(base, OmegaConf.from_dotlist(list(args)))
         return _to_plain(OmegaConf.to_object(merged))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 from holonav_jax.config import NUM_STAGES, EnvConfig, check_finite
 
@@ -154,6 +155,9 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("preset", f"must be one of {sorted(PRESETS)}, got {cfg.preset!r}")
     if cfg.progress not in ("auto", "bar", "log"):
         _fail("progress", f"must be auto, bar or log, got {cfg.progress!r}")
+    if cfg.name and (os.path.basename(cfg.name) != cfg.name or cfg.name in (".", "..")):
+        _fail("name", f"must be a folder name (the run folder is runs_dir/name; set runs_dir= for another "
+                      f"place), got {cfg.name!r}")
     for name in ("num_seeds", "total_steps", "num_envs", "updates_per_chunk", "checkpoint_every", "keep_checkpoints"):
         if getattr(cfg, name) < 1:
             _fail(name, f"must be >= 1, got {getattr(cfg, name)}")

@@ -463,14 +463,15 @@ def test_a_run_the_evaluation_cannot_read_or_replay_exits_2_naming_why(capsys, t
     assert "env.plan.replan_distance (1.2 in the run, 1.0 here)" in capsys.readouterr().err
 
 
-def test_output_paths_and_values_yaml_cannot_read_exit_2(capsys, tmp_path):
+def test_output_paths_and_bad_values_exit_2(capsys, tmp_path):
     afile = tmp_path / "notes.txt"
     afile.write_text("keep me")
     image = tmp_path / "office.pgm"
     image.write_bytes(b"P5 2 2 255 \xfe\xff\x00\x01")
     for args, message in ((["planners=dwa", f"out={afile}"], f"out: {afile} is a file, not a folder"),
                           (["planners=dwa", f"out={afile / 'eval'}"], f"out: {afile} is a file, not a folder"),
-                          (["scenarios=,"], "scenarios: cannot read ','"),
+                          (["scenarios=,"], "scenarios: empty list"),
+                          (["progress=off"], "progress: must be auto, bar or log, got 'off'"),  # not False
                           ([f"scenarios=map:{image}"], "give the map's .yaml, not its image")):
         assert evaluate.main([f"out={tmp_path / 'x'}", *args]) == 2
         assert message in capsys.readouterr().err

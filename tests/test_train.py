@@ -598,14 +598,25 @@ def test_pool_reserve_must_fit_the_pool():
     (["env.stages.cluster_spread=[0,0,0,0,0,0,nan]"], "env.stages.cluster_spread[6]: must be a finite number"),
     (["env.map.max_walls=0"], "env.map.max_walls"),
     (["env.map.num_clusters=0"], "env.map.num_clusters"),
-    (["name=["], "name: cannot read '['"),  # YAML's own error, not OmegaConf's
-    (["name=@x"], "name: cannot read '@x'"),
+    (["num_envs=["], "num_envs: cannot read '['"),  # YAML's own error, not OmegaConf's
+    (["ppo.learning_rate=@x"], "ppo.learning_rate: cannot read '@x'"),
+    (["name=a/b"], "name: must be a folder name"),
+    (["name=.."], "name: "),
 ])
 def test_bad_cli_input_exits_2_naming_the_key(args, key, tmp_path, capsys):
     assert train.main([*args, f"runs_dir={tmp_path}"]) == 2
     err = capsys.readouterr().err
     assert key in err
     assert not any(tmp_path.iterdir())  # nothing was written
+
+
+def test_string_settings_keep_the_text_typed():
+    """YAML reads no / off as False, 1e3 as 1000.0 and 0x10 as 16: a run named `no` was a folder `False`."""
+    cfg = cli.parse(TrainConfig, ["name=no", "runs_dir=1e3", "init_from=0x10", "resume=@x,y", "progress='log'"])
+    assert (cfg.name, cfg.runs_dir, cfg.init_from, cfg.resume, cfg.progress) == ("no", "1e3", "0x10", "@x,y", "log")
+    assert cli.parse(TrainConfig, ["name=off"], defaults=cfg).name == "off"  # onto a saved run's config
+    assert cli.from_yaml(TrainConfig, cli.to_yaml(cfg)).name == "no"  # and back from its config.yaml
+    assert cli.parse(TrainConfig, ["num_envs=0x10"]).num_envs == 16  # numbers are still read as YAML
 
 
 def _float_settings(node, prefix=""):

@@ -28,7 +28,8 @@ which every planner compiles once more) with `map_dynamic` pedestrians and start
 Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, acting with the mean
 action; `runs/x@S` picks seed S of a `num_seeds` run, default its first seed), `dwa` (ROS DWA
 semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults),
-`mppi` ("MPPI (MPC)") and `teb` ("TEB-like (JAX)"). Bad input (an unknown planner or scenario, a folder
+`mppi` ("MPPI (MPC)") and `teb` ("TEB-like (JAX)"; `teb_1trial` with one trial per LM iteration, as
+before 2026-12-21). Bad input (an unknown planner or scenario, a folder
 that is not a run) exits with status 2 and names it before anything heavy runs.
 """
 
@@ -102,14 +103,15 @@ def _classic(module: str, preset: str | None = None) -> Callable[[Any], tuple]:
 
 # The classic planners by name: (label in tables and figures, maker). A new planner is one entry here.
 CLASSIC_PLANNERS = {"dwa": ("DWA", _classic("dwa", "arena")), "dwa_ros": ("DWA (ROS defaults)", _classic("dwa", "ros")),
-                    "mppi": ("MPPI (MPC)", _classic("mppi")), "teb": ("TEB-like (JAX)", _classic("teb"))}
+                    "mppi": ("MPPI (MPC)", _classic("mppi")), "teb": ("TEB-like (JAX)", _classic("teb")),
+                    "teb_1trial": ("TEB-like, 1 LM trial", _classic("teb", "single_trial"))}
 CLASSIC = tuple(CLASSIC_PLANNERS)
 LABELS = {name: label for name, (label, _) in CLASSIC_PLANNERS.items()}
 
 
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
-    planners: str = "dwa,mppi,teb"  # comma-separated: run folders and/or dwa, dwa_ros, mppi, teb
+    planners: str = "dwa,mppi,teb"  # comma-separated: run folders and/or dwa, dwa_ros, mppi, teb, teb_1trial
     scenarios: str = "all"  # comma-separated names (scenarios.SCENARIOS), map:<ROS map .yaml> entries, or all
     map_dynamic: int = 5  # moving obstacles of a map:<file> scenario
     map_goal_distance_min: float = 3.0  # m, start-goal straight line on a map:<file> scenario

@@ -182,6 +182,13 @@ def test_optimise_never_raises_the_cost_and_makes_a_bent_band_feasible_at_full_s
         costs.append(float(cost))
     assert all(b <= a for a, b in zip(costs, costs[1:])), costs
     assert costs[-1] < 0.05 * costs[0], costs
+    # The initial damping is too small for this band: a single trial per iteration (max_trials=1) is
+    # rejected and the iteration wasted, while g2o's retries with more damping find a lower one in the same iteration.
+    for trials, lowers in ((1, False), (10, True)):
+        once = dataclasses.replace(cfg, iterations=1, max_trials=trials)
+        _, cost = teb.optimise(z0, lambda y: teb.band_residuals(  # noqa: B023
+            y, start, end_xy, jnp.float32(0.8), jnp.float32(0.0), _point_clearance((50.0, 50.0)), once, rc), once)
+        assert (float(cost) < 0.99 * costs[0]) == lowers, (trials, float(cost), costs[0])
     band, log_dt = (np.asarray(a, np.float64) for a in teb.unpack(z, start, end_xy))
     chords = np.diff(band[:, :2], axis=0)
     np.testing.assert_allclose(np.arctan2(chords[:, 1], chords[:, 0]), 0.5 * (band[1:, 2] + band[:-1, 2]),

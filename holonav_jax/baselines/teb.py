@@ -3,8 +3,9 @@
 The band is `num_poses` poses s_i = (x_i, y_i, theta_i) and the time intervals dT_i between them. The
 first pose is the robot's, the last position the local goal on the global plan (`lookahead` m ahead;
 its heading starts along the plan and is free, as the task has no goal orientation). Every control
-step the interior poses, the last heading and the intervals are optimised for
-`iterations` LM steps on TEB's penalties (Rösmann et al. 2012/2017, `teb_local_planner` edges), each a
+step the interior poses, the last heading and the intervals are optimised for `iterations`
+Levenberg-Marquardt iterations (each, as g2o's, retrying with more damping until the cost falls, at most
+`max_trials` times) on TEB's penalties (Rösmann et al. 2012/2017, `teb_local_planner` edges), each a
 residual sqrt(weight) * penalty:
 
     time            dT_i                                                   (weight_optimaltime)
@@ -53,7 +54,7 @@ class TEBConfig:
     num_poses: int = 12  # fixed band size (TEB: resized around dt_ref; 3 m / 0.3 s ~ 10-12 poses)
     min_dt: float = 0.02  # s, the shortest initial time interval (TEB's dt_ref 0.3 sets the band's resolution)
     lookahead: float = 3.0  # m, max_global_plan_lookahead_dist (TEB default, arena)
-    iterations: int = 10  # LM steps per control step (TEB: 4 outer x 5 inner; arena AIO 3 x 3)
+    iterations: int = 10  # LM iterations per control step (TEB: 4 outer x 5 inner; arena AIO 3 x 3)
     num_bands: int = 3  # candidate bands (warm + plan + offsets); arena AIO runs homotopy planning
     band_offset: float = 0.6  # m, lateral offset of the fresh alternative bands, chosen
     switch_hysteresis: float = 0.9  # a fresh band replaces the warm one below this cost ratio, chosen
@@ -78,6 +79,9 @@ class TEBConfig:
     weight_inflation: float = 0.1
     damping: float = 1e-2  # initial LM damping (relative to diag(J^T J))
     damping_factor: float = 3.0  # LM damping x this on a rejected step, / this on an accepted one, chosen
+    # damped steps an LM iteration tries before it gives up (g2o's maxTrialsAfterFailure, its default 10);
+    # 1 makes every rejected step cost an iteration (this planner before 2026-12-21)
+    max_trials: int = 10
     # log s: the band's time intervals are kept within [e^log_interval_min, e^log_interval_max] = [6.7 ms,
     # 2.7 s], chosen
     log_interval_min: float = -5.0
@@ -85,6 +89,11 @@ class TEBConfig:
     warm_start_distance: float = 1.0  # m: the last band warm-starts only if it ended this near the new goal
     # 1/m, sharpness of the smooth sign of a chord's forward motion (TEB's fast_sigmoid-like; ~1 cm scale)
     forward_sign_sharpness: float = 100.0
+
+
+# "g2o": the default (retrying LM iterations, as TEB's solver); "single_trial": every rejected LM step
+# costs an iteration (this planner before 2026-12-21; about 3x cheaper to evaluate).
+PRESETS = {"g2o": TEBConfig(), "single_trial": TEBConfig(max_trials=1)}
 
 
 class TEBState(NamedTuple):
@@ -189,28 +198,40 @@ def band_residuals(z: jax.Array, start: jax.Array, end_xy: jax.Array, v0: jax.Ar
 
 
 def optimise(z: jax.Array, residuals_of, cfg: TEBConfig) -> tuple[jax.Array, jax.Array]:
-    """`cfg.iterations` Levenberg-Marquardt steps on `residuals_of(z)` from z: (z, cost = the sum of its
-    squared residuals). A step is kept only if it lowers the cost (so the cost never rises); the log
-    intervals are clipped to [log_interval_min, log_interval_max]."""
+    """`cfg.iterations` Levenberg-Marquardt iterations on `residuals_of(z)` from z: (z, cost = the sum of
+    its squared residuals). As in g2o (TEB's solver), an iteration linearises once and tries damped
+    steps, the damping x `damping_factor` after each one that does not lower the cost, until one does
+    or `max_trials` have failed (then z stays); an accepted step divides the damping by the factor. So
+    the cost never rises. The log intervals are clipped to [log_interval_min, log_interval_max]."""
     n_pose = 3 * (_pose_count(z) - 2) + 1  # the log intervals start here
     f = residuals_of
 
-    def step(carry, _):
+    def iteration(carry, _):
         z, cost, mu = carry
         r = f(z)
         jac = jax.jacfwd(f)(z)
         jtj = jac.T @ jac
-        lhs = jtj + mu * jnp.diag(jnp.diag(jtj)) + 1e-6 * jnp.eye(z.shape[0])
-        candidate = z - jnp.linalg.solve(lhs, jac.T @ r)
-        candidate = candidate.at[n_pose:].set(jnp.clip(candidate[n_pose:], cfg.log_interval_min,
-                                                             cfg.log_interval_max))
-        new_cost = jnp.sum(f(candidate) ** 2)
-        better = jnp.isfinite(new_cost) & (new_cost < cost)
-        return (jnp.where(better, candidate, z), jnp.where(better, new_cost, cost),
-                jnp.where(better, mu / cfg.damping_factor, mu * cfg.damping_factor)), None
+        grad = jac.T @ r
+
+        def trial(state):
+            _, _, mu, tries, _ = state
+            lhs = jtj + mu * jnp.diag(jnp.diag(jtj)) + 1e-6 * jnp.eye(z.shape[0])
+            candidate = z - jnp.linalg.solve(lhs, grad)
+            candidate = candidate.at[n_pose:].set(jnp.clip(candidate[n_pose:], cfg.log_interval_min,
+                                                                 cfg.log_interval_max))
+            new_cost = jnp.sum(f(candidate) ** 2)
+            better = jnp.isfinite(new_cost) & (new_cost < cost)
+            return (jnp.where(better, candidate, z), jnp.where(better, new_cost, cost),
+                    jnp.where(better, mu / cfg.damping_factor, mu * cfg.damping_factor), tries + 1, better)
+
+        def again(state):
+            return ~state[4] & (state[3] < cfg.max_trials)
+
+        z, cost, mu, _, _ = jax.lax.while_loop(again, trial, (z, cost, mu, jnp.int32(0), jnp.asarray(False)))
+        return (z, cost, mu), None
 
     cost0 = jnp.sum(f(z) ** 2)
-    (z, cost, _), _ = jax.lax.scan(step, (z, cost0, jnp.float32(cfg.damping)), None, length=cfg.iterations)
+    (z, cost, _), _ = jax.lax.scan(iteration, (z, cost0, jnp.float32(cfg.damping)), None, length=cfg.iterations)
     return z, cost
 
 

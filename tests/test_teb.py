@@ -8,6 +8,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from holonav_jax.baselines import common, teb
 from holonav_jax.config import RobotConfig
@@ -177,18 +178,20 @@ def test_optimise_never_raises_the_cost_and_makes_a_bent_band_feasible_at_full_s
         steps = dataclasses.replace(cfg, iterations=k)
         f = lambda y: teb.band_residuals(y, start, end_xy, jnp.float32(0.8), jnp.float32(0.0),  # noqa: E731
                                          _point_clearance((50.0, 50.0)), steps, rc)
-        z, cost = teb.optimise(z0, f, steps)
+        z, cost, accepted, trials = teb.optimise(z0, f, steps)
+        assert 0 <= accepted <= k and accepted <= trials <= k * cfg.max_trials
         np.testing.assert_allclose(float(cost), float(jnp.sum(f(z) ** 2)), rtol=1e-5)
         costs.append(float(cost))
     assert all(b <= a for a, b in zip(costs, costs[1:])), costs
     assert costs[-1] < 0.05 * costs[0], costs
     # The initial damping is too small for this band: a single trial per iteration (max_trials=1) is
     # rejected and the iteration wasted, while g2o's retries with more damping find a lower one in the same iteration.
-    for trials, lowers in ((1, False), (10, True)):
-        once = dataclasses.replace(cfg, iterations=1, max_trials=trials)
-        _, cost = teb.optimise(z0, lambda y: teb.band_residuals(  # noqa: B023
+    for max_trials, lowers in ((1, False), (10, True)):
+        once = dataclasses.replace(cfg, iterations=1, max_trials=max_trials)
+        _, cost, accepted, tried = teb.optimise(z0, lambda y: teb.band_residuals(  # noqa: B023
             y, start, end_xy, jnp.float32(0.8), jnp.float32(0.0), _point_clearance((50.0, 50.0)), once, rc), once)
-        assert (float(cost) < 0.99 * costs[0]) == lowers, (trials, float(cost), costs[0])
+        assert (float(cost) < 0.99 * costs[0]) == lowers == (int(accepted) == 1), (max_trials, float(cost))
+        assert 1 < int(tried) <= max_trials if lowers else int(tried) == 1
     band, log_dt = (np.asarray(a, np.float64) for a in teb.unpack(z, start, end_xy))
     chords = np.diff(band[:, :2], axis=0)
     np.testing.assert_allclose(np.arctan2(chords[:, 1], chords[:, 0]), 0.5 * (band[1:, 2] + band[:-1, 2]),
@@ -219,3 +222,19 @@ def test_band_along_spaces_poses_evenly_on_the_plan_and_bumps_the_middle_sideway
                                                     n, v_max, min_dt))
     np.testing.assert_allclose(mid[0, :2], [1.0, 0.05], atol=1e-6)
     np.testing.assert_allclose(mid[1:, :2], [[1.75, 0], [2, 0.5], [2, 1.25], [2, 2]], atol=1e-4)
+
+
+@pytest.mark.xdist_group("evaluation")
+def test_the_lm_steps_experiment_counts_each_optimisation_of_each_band_and_step():
+    """experiments/teb_lm_steps.py: 1 episode x 2 control steps x 3 candidate bands = 6 optimisations per
+    preset; one trial per iteration makes the trials the iteration count, and no optimisation ends costlier."""
+    from experiments import teb_lm_steps
+
+    counts = {p: teb_lm_steps.record_optimisations(p, "obs5", 1, 2) for p in ("single_trial", "g2o")}
+    for preset, r in counts.items():
+        cfg = teb.PRESETS[preset]
+        assert r["accepted"].shape == (6,)
+        assert np.all((r["accepted"] <= cfg.iterations) & (r["accepted"] <= r["trials"]))
+        assert np.all(r["trials"] <= cfg.iterations * cfg.max_trials) and np.all(r["cost_ratio"] <= 1.0)
+    np.testing.assert_array_equal(counts["single_trial"]["trials"], teb.PRESETS["single_trial"].iterations)
+    assert teb.optimise.__name__ == "optimise"  # put back

@@ -197,12 +197,19 @@ def band_residuals(z: jax.Array, start: jax.Array, end_xy: jax.Array, v0: jax.Ar
     ])
 
 
-def optimise(z: jax.Array, residuals_of, cfg: TEBConfig) -> tuple[jax.Array, jax.Array]:
-    """`cfg.iterations` Levenberg-Marquardt iterations on `residuals_of(z)` from z: (z, cost = the sum of
-    its squared residuals). As in g2o (TEB's solver), an iteration linearises once and tries damped
-    steps, the damping x `damping_factor` after each one that does not lower the cost, until one does
-    or `max_trials` have failed (then z stays); an accepted step divides the damping by the factor. So
-    the cost never rises. The log intervals are clipped to [log_interval_min, log_interval_max]."""
+class Optimised(NamedTuple):
+    z: jax.Array  # the band vector after the iterations (see `pack`)
+    cost: jax.Array  # f32: its sum of squared residuals
+    accepted: jax.Array  # int32: iterations whose step lowered the cost (at most `iterations`)
+    trials: jax.Array  # int32: damped steps tried over all iterations (at most iterations x max_trials)
+
+
+def optimise(z: jax.Array, residuals_of, cfg: TEBConfig) -> Optimised:
+    """`cfg.iterations` Levenberg-Marquardt iterations on `residuals_of(z)` from z (see `Optimised`). As
+    in g2o (TEB's solver), an iteration linearises once and tries damped steps, the damping x
+    `damping_factor` after each one that does not lower the cost, until one does or `max_trials` have
+    failed (then z stays); an accepted step divides the damping by the factor. So the cost never rises.
+    The log intervals are clipped to [log_interval_min, log_interval_max]."""
     n_pose = 3 * (_pose_count(z) - 2) + 1  # the log intervals start here
     f = residuals_of
 
@@ -227,12 +234,14 @@ def optimise(z: jax.Array, residuals_of, cfg: TEBConfig) -> tuple[jax.Array, jax
         def again(state):
             return ~state[4] & (state[3] < cfg.max_trials)
 
-        z, cost, mu, _, _ = jax.lax.while_loop(again, trial, (z, cost, mu, jnp.int32(0), jnp.asarray(False)))
-        return (z, cost, mu), None
+        z, cost, mu, tries, accepted = jax.lax.while_loop(
+            again, trial, (z, cost, mu, jnp.int32(0), jnp.asarray(False)))
+        return (z, cost, mu), (accepted, tries)
 
     cost0 = jnp.sum(f(z) ** 2)
-    (z, cost, _), _ = jax.lax.scan(iteration, (z, cost0, jnp.float32(cfg.damping)), None, length=cfg.iterations)
-    return z, cost
+    (z, cost, _), (accepted, tries) = jax.lax.scan(iteration, (z, cost0, jnp.float32(cfg.damping)), None,
+                                                   length=cfg.iterations)
+    return Optimised(z, cost, jnp.sum(accepted.astype(jnp.int32)), jnp.sum(tries))
 
 
 def band_along(pose: jax.Array, pts: jax.Array, end: jax.Array, offset: jax.Array, num_poses: int,
@@ -306,7 +315,7 @@ def make(env: NavEnv, cfg: TEBConfig = TEBConfig()):
         dts = jnp.concatenate([warm_dt[None], fresh[1]], axis=0)
         z0 = jax.vmap(pack)(bands, dts)
         v0, w0 = state.velocity[0], state.velocity[1]
-        z, cost = jax.vmap(lambda x: optimise(
+        z, cost, _, _ = jax.vmap(lambda x: optimise(
             x, lambda y: residuals(y, pose, end[:2], v0, w0, clearance_of), cfg))(z0)
         ratio = jnp.concatenate([jnp.ones(1), cost[1:] / jnp.maximum(cost[0], 1e-9)])
         best = jnp.where(jnp.min(ratio) < cfg.switch_hysteresis, jnp.argmin(ratio), 0)

@@ -1,0 +1,13 @@
+planners: teb_1trial,teb
+scenarios: all
+map_dynamic: 5
+map_goal_distance_min: 3.0
+map_goal_distance_max: 10.0
+episodes: 30
+max_steps: 600
+max_collisions: 0
+clearance_reach: 5.0
+out: docs/eval_classic_30_teb_trials
+overwrite: false
+progress: log
+straight_turn_rad: 0.001

@@ -15,6 +15,7 @@ their maps.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -75,21 +76,25 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    import holonav_jax
     from holonav_jax import evaluate
+    from holonav_jax.env import NavEnv
 
     made = {}
 
-    def env_for(agent):
+    def env_for(agent):  # the run's training environment (robot, laser, maps, crowd, ...), on `--stage`
         if agent not in made:
-            made[agent] = holonav_jax.make(agent=agent, stage=args.stage, pool_size=args.episodes,
-                                           pool_seed=args.pool_seed)
+            trained = run_cfg.resolved_env()
+            cfg = dataclasses.replace(trained, agent=agent, stage=args.stage, pool_size=args.episodes,
+                                      pool_seed=args.pool_seed).validate()
+            env = NavEnv(cfg)
+            made[agent] = env, env.default_params()
         return made[agent][0]
 
     try:
         evaluate.check_planner(args.run)
+        run_cfg = evaluate.run_config(args.run)
         policy = evaluate.load_policy(args.run, env_for)
-    except evaluate.UsageError as err:
+    except ValueError as err:  # UsageError, or a --stage the run's stage table has not
         print(f"diagnose_stage: {err}", file=sys.stderr)
         return 2
     env, params = made[policy.agent]

@@ -11,8 +11,12 @@ interval, episodes), `episodes.csv` (every metric of every episode), `results.md
 scenario, like the paper's), `eval_config.yaml` (the settings, which `experiments/merge_eval.py` and
 `paired_eval.py` compare), `bars_<metric>.png`, and `trajectories_<scenario>.png` (the first episode of
 every planner on the scenario's first map: robot poses with time stamps, obstacle tracks with start and
-end times). `min_clearance` is measured from the robot's centre (its radius is 0.3 m: below that is
-contact; negative where a pedestrian's disc covers the centre).
+end times). `min_clearance` is measured from the robot's centre (its radius, `env.robot.radius`, is 0.3 m
+by default: below that is contact; negative where a pedestrian's disc covers the centre).
+
+Every planner runs with the evaluation's robot, laser and plan settings (`env.robot.*`, `env.laser.*`,
+`env.plan.*`, keys as in training; the defaults unless given): a run is evaluated only with the ones it
+was trained with (otherwise exit 2, naming each differing key and the value to pass).
 
 An `out` that holds an earlier evaluation's results is refused (exit 2, nothing runs) unless
 `overwrite=true`. Everything is written to a hidden folder inside `out` first and moved into place when
@@ -40,6 +44,7 @@ import csv
 import dataclasses
 import functools
 import math
+import re
 import shutil
 import sys
 import tempfile
@@ -52,7 +57,7 @@ import numpy as np
 from holonav_jax import cli
 from holonav_jax import scenarios as scenarios_lib
 from holonav_jax.cli import UsageError
-from holonav_jax.config import check_finite
+from holonav_jax.config import EnvConfig, LaserConfig, PlanConfig, RobotConfig, check_finite
 
 METRICS = ("success", "collisions", "timeout", "path_length", "time_to_goal", "spl", "mean_abs_jerk",
            "mean_curvature", "min_clearance")
@@ -72,14 +77,13 @@ LEGEND = ("Means over episodes with 95 % intervals: rates with the Wilson interv
 # m, default `clearance_reach`: the environment's step measures static clearance only up to
 # robot.clearance_range (0.4 m, all its rewards need), which most episodes' minimum clearance exceeds.
 CLEARANCE_REACH = 5.0
-# The settings an evaluation writes to `eval_config.yaml`, and which results it may be merged with
-# (experiments/merge_eval.py) only when they match: they change the episodes or a metric.
+# The settings an evaluation writes to `eval_config.yaml` (COMPARABLE_SETTINGS, below the config).
 SETTINGS_FILE = "eval_config.yaml"
-COMPARABLE_SETTINGS = ("max_steps", "max_collisions", "clearance_reach", "map_dynamic", "map_goal_distance_min",
-                       "map_goal_distance_max", "straight_turn_rad")
 # What `eval_config.yaml` records besides: {scenario: sha256 of its map's YAML and image}, for the
 # map:<file> scenarios (since 2026-12-18): two files of the same name are not the same map.
 MAP_HASHES = "map_sha256"
+# The environment sections a trained policy's observation and actions depend on (EvalConfig.env).
+POLICY_SECTIONS = ("robot", "laser", "plan")
 # The files an evaluation writes whose presence in `out` means earlier results (refused unless overwrite).
 RESULT_FILES = ("results.csv", "episodes.csv", "results.md", SETTINGS_FILE)
 # The figures written beside them, removed with them when `overwrite=true` replaces an evaluation.
@@ -110,6 +114,34 @@ LABELS = {name: label for name, (label, _) in CLASSIC_PLANNERS.items()}
 
 
 @dataclasses.dataclass(frozen=True)
+class PolicySettings:
+    """The environment settings every planner of an evaluation runs with, and a trained policy's
+    observation and actions depend on (its run's `env.robot`, `env.laser` and `env.plan`, which must match).
+    The rest of the environment (maps, crowd, levels) is the scenarios'."""
+
+    robot: RobotConfig = RobotConfig()
+    laser: LaserConfig = LaserConfig()
+    plan: PlanConfig = PlanConfig()
+
+    def env_config(self) -> EnvConfig:
+        """The default environment with these sections (the base of `scenarios.eval_env_config`)."""
+        return dataclasses.replace(EnvConfig(), **{s: getattr(self, s) for s in POLICY_SECTIONS})
+
+
+def policy_setting_keys() -> tuple[str, ...]:
+    """`env.robot.radius`, ...: the dotted key of every field of PolicySettings."""
+    return tuple(f"env.{section}.{f.name}" for section in POLICY_SECTIONS
+                 for f in dataclasses.fields(getattr(PolicySettings(), section)))
+
+
+# The settings with which results may be merged (experiments/merge_eval.py) or paired only when they
+# match: they change the episodes or a metric. The robot, laser and plan settings are compared key by key
+# (`env.robot.radius`, ...); folders written before they were recorded (2026-12-21) ran on the defaults.
+COMPARABLE_SETTINGS = ("max_steps", "max_collisions", "clearance_reach", "map_dynamic", "map_goal_distance_min",
+                       "map_goal_distance_max", "straight_turn_rad", *policy_setting_keys())
+
+
+@dataclasses.dataclass(frozen=True)
 class EvalConfig:
     planners: str = "dwa,mppi,teb"  # comma-separated: run folders and/or dwa, dwa_ros, mppi, teb, teb_1trial
     scenarios: str = "all"  # comma-separated names (scenarios.SCENARIOS), map:<ROS map .yaml> entries, or all
@@ -125,6 +157,8 @@ class EvalConfig:
     out: str = "eval_results"
     overwrite: bool = False  # replace the results of an earlier evaluation in `out` (refused by default)
     progress: str = "auto"  # auto, bar or log
+    # robot, laser and plan settings of every planner (env.robot.radius=0.25 ...): a run's must match
+    env: PolicySettings = PolicySettings()
 
 
 class Policy(NamedTuple):
@@ -142,12 +176,14 @@ _CLASSIC_CACHE: dict = {}
 _ENV_CACHE: dict = {}
 
 
-def env_for(agent: int, max_steps: int, map_size: int | None = None):
+def env_for(agent: int, max_steps: int, map_size: int | None = None, settings: PolicySettings | None = None):
     """The evaluation environment for `agent`'s observation, on the shared map shape or (`map_size`
-    cells a side, `scenarios.map_cells`) a large ROS map's (one per static shape, cached)."""
+    cells a side, `scenarios.map_cells`) a large ROS map's, with the robot, laser and plan of `settings`
+    (default: the defaults); one per configuration, cached."""
     from holonav_jax.env import NavEnv
 
-    cfg = scenarios_lib.eval_env_config(agent, max_steps, map_size=map_size)
+    base = (settings or PolicySettings()).env_config()
+    cfg = scenarios_lib.eval_env_config(agent, max_steps, base=base, map_size=map_size)
     if cfg not in _ENV_CACHE:
         _ENV_CACHE[cfg] = NavEnv(cfg)
     return _ENV_CACHE[cfg]
@@ -192,11 +228,11 @@ def check_planner(name: str) -> str:
                          "folder (no config.yaml)")
     if not (run / "checkpoints").is_dir():
         raise UsageError(f"planners: run folder {name!r} has no checkpoints")
-    cfg = _run_config(name)
+    cfg = run_config(name)
     return _run_label(run, cfg, _seed_index(name, cfg))
 
 
-def _run_config(name: str):
+def run_config(name: str):
     """The TrainConfig saved in the run folder of planner `name`; UsageError naming it if unreadable (a
     malformed file, or a key this version of the code does not know)."""
     from holonav_jax.train_config import TrainConfig
@@ -209,9 +245,9 @@ def _run_config(name: str):
         raise UsageError(f"planners: {name}: cannot read {run / 'config.yaml'} ({reason})") from None
 
 
-def _differences(trained: Any, evaluated: Any, prefix: str) -> list[str]:
-    """'key (value in the run, value in the evaluation)' for each field of two config sections that differs."""
-    return [f"{prefix}.{f.name} ({getattr(trained, f.name)!r} in the run, {getattr(evaluated, f.name)!r} here)"
+def _differences(trained: Any, evaluated: Any, prefix: str) -> list[tuple[str, Any, Any]]:
+    """(key, value in the run, value in the evaluation) for each field of two config sections that differs."""
+    return [(f"{prefix}.{f.name}", getattr(trained, f.name), getattr(evaluated, f.name))
             for f in dataclasses.fields(trained) if getattr(trained, f.name) != getattr(evaluated, f.name)]
 
 
@@ -234,14 +270,16 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
     from holonav_jax import checkpoint, networks, trainer
 
     run, _ = split_run_seed(name)
-    cfg = _run_config(name)
+    cfg = run_config(name)
     seed_index = _seed_index(name, cfg)
     eval_cfg = env_for_agent(cfg.agent).config
-    differing = [d for section in ("robot", "laser", "plan")  # what the policy's observation and actions read
+    differing = [d for section in POLICY_SECTIONS  # what the policy's observation and actions read
                  for d in _differences(getattr(cfg.env, section), getattr(eval_cfg, section), f"env.{section}")]
     if differing:
-        raise UsageError(f"planners: {name} was trained with other settings than the evaluation's (the "
-                         f"defaults), which it cannot change: {'; '.join(differing)}")
+        found = "; ".join(f"{key} ({run_value!r} in the run, {value!r} here)" for key, run_value, value in differing)
+        needed = " ".join(f"{key}={run_value}" for key, run_value, _ in differing)
+        raise UsageError(f"planners: {name} was trained with other settings than this evaluation's: {found}. "
+                         f"Pass {needed} to evaluate every planner with the run's settings")
     prog = trainer.make_program(cfg)
     abstract = jax.eval_shape(trainer.make_init(prog), jax.random.split(jax.random.PRNGKey(0), cfg.num_seeds))
     try:
@@ -440,15 +478,27 @@ def write_settings(out: Path, settings: dict) -> None:
     (out / SETTINGS_FILE).write_text(yaml.safe_dump(settings, sort_keys=False))
 
 
+def _flatten(node: dict, prefix: str) -> dict:
+    """{"robot": {"radius": 0.3}} -> {prefix + "robot.radius": 0.3}."""
+    flat = {}
+    for key, value in node.items():
+        flat.update(_flatten(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
+    return flat
+
+
 def read_settings(folder: Path) -> dict | None:
     """The settings of an evaluation folder (`write_settings`), None for one written before they were kept;
-    `straight_turn_rad` filled in where it was not yet recorded."""
+    the `env` section as dotted keys (`env.robot.radius`, the defaults where not recorded: before
+    2026-12-21 every evaluation ran on them) and `straight_turn_rad` filled in where it was not yet recorded."""
     import yaml
 
     path = Path(folder) / SETTINGS_FILE
     if not path.is_file():
         return None
-    return {"straight_turn_rad": STRAIGHT_TURN_RAD_UNRECORDED, **yaml.safe_load(path.read_text())}
+    recorded = yaml.safe_load(path.read_text())
+    env = recorded.pop("env", None) or {}
+    return {"straight_turn_rad": STRAIGHT_TURN_RAD_UNRECORDED, **_flatten(dataclasses.asdict(PolicySettings()), "env."),
+            **_flatten(env, "env."), **recorded}
 
 
 def settings_conflict(settings: dict) -> str | None:
@@ -607,13 +657,18 @@ def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str,
 def staged_output(out: Path, replace: bool):
     """A hidden folder inside `out` (created if missing) to write an evaluation to. When the block ends
     normally its files move into `out`, with `replace` after the earlier evaluation's results and figures
-    are removed from it; on an error or Ctrl-C the folder is removed and `out` stays as it was."""
+    are removed from it; on an error or Ctrl-C the folder is removed and `out` stays as it was (one this
+    call created is removed again)."""
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
     try:
         yield staging
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):  # not if something else has written into it meanwhile
+                out.rmdir()
         raise
     if replace:
         for name in RESULT_FILES:
@@ -636,7 +691,7 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
     scenario_list = scenarios_lib.resolve(cfg.scenarios, map_settings(cfg))
 
     def env_for_agent(agent: int, map_size: int | None = None):
-        return env_for(agent, cfg.max_steps, map_size)
+        return env_for(agent, cfg.max_steps, map_size, cfg.env)
 
     loaded = [load_policy(n, env_for_agent) for n in names]
     built: dict = {}
@@ -732,7 +787,14 @@ def parse(argv: Sequence[str]) -> EvalConfig:
         raise UsageError(f"max_steps: must be >= 1, got {cfg.max_steps}")
     if cfg.max_collisions < 0:
         raise UsageError(f"max_collisions: must be >= 0, got {cfg.max_collisions}")
-    shape = scenarios_lib.eval_env_config(1, cfg.max_steps)
+    try:
+        shape = scenarios_lib.eval_env_config(1, cfg.max_steps, base=cfg.env.env_config())
+    except ValueError as err:  # `robot.radius: ...`, or a map setting the robot does not fit
+        sections = "|".join(POLICY_SECTIONS)
+        message = re.sub(rf"(?<![\w.])({sections})\.", r"env.\1.", str(err))  # the keys as typed here
+        if message.startswith("env."):
+            raise UsageError(message) from None
+        raise UsageError(f"env: the settings do not fit the scenarios' maps ({message})") from None
     lowest, highest = shape.robot.clearance_range, max_clearance_reach(shape)
     if not lowest <= cfg.clearance_reach <= highest:  # (NaN too)
         raise UsageError(f"clearance_reach: must be in {lowest:g}..{highest:g} m (from the step's own "
@@ -790,8 +852,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if any(a in ("-h", "--help", "help") for a in argv):
         print(__doc__.strip())
         print("\nKeys:")
-        for key, kind, default in cli.describe(EvalConfig):
-            print(f"  {key:<22} {kind:<6} {default!r}")
+        keys = cli.describe(EvalConfig)
+        width = max(len(key) for key, _, _ in keys)
+        for key, kind, default in keys:
+            print(f"  {key:<{width}} {kind:<6} {default!r}")
         print(f"\nScenarios: {', '.join(f'{k} ({v.description})' for k, v in scenarios_lib.SCENARIOS.items())}, "
               f"{scenarios_lib.MAP_PREFIX}<ROS map .yaml>")
         return 0

@@ -266,6 +266,20 @@ def test_merge_refuses_results_of_other_settings(cli_out, tmp_path, capsys):
     evaluate.write_settings(other, {**evaluate.read_settings(out), "straight_turn_rad": 1e-7})
     assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 2
     assert "straight_turn_rad differs" in capsys.readouterr().err and not (tmp_path / "merged").exists()
+    # the robot, laser and plan settings are compared key by key, those of a folder from before they were
+    # recorded (2026-12-21) are the defaults
+    recorded = yaml.safe_load((out / evaluate.SETTINGS_FILE).read_text())
+    assert recorded["env"]["robot"]["radius"] == 0.3 and evaluate.read_settings(out)["env.robot.radius"] == 0.3
+    evaluate.write_settings(other, {**recorded, "env": {**recorded["env"], "robot": {
+        **recorded["env"]["robot"], "radius": 0.25}}})
+    assert evaluate.read_settings(other)["env.robot.radius"] == 0.25
+    assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 2
+    assert "env.robot.radius differs" in capsys.readouterr().err and not (tmp_path / "merged").exists()
+    evaluate.write_settings(other, {k: v for k, v in recorded.items() if k != "env"})
+    assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 0
+    assert evaluate.read_settings(tmp_path / "merged")["env.robot.radius"] == 0.3  # and merged ones read back
+    capsys.readouterr()
+    shutil.rmtree(tmp_path / "merged")
     # a folder from before it was recorded ran on today's step: comparable
     unrecorded = {k: v for k, v in evaluate.read_settings(out).items() if k != "straight_turn_rad"}
     evaluate.write_settings(other, unrecorded)
@@ -460,7 +474,44 @@ def test_a_run_the_evaluation_cannot_read_or_replay_exits_2_naming_why(capsys, t
     run = run_folder("replan", other)
     assert evaluate.main([f"planners={run}", "scenarios=obs5", "episodes=1", "max_steps=2",
                           f"out={tmp_path / 'x'}"]) == 2
-    assert "env.plan.replan_distance (1.2 in the run, 1.0 here)" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "env.plan.replan_distance (1.2 in the run, 1.0 here)" in err and "Pass env.plan.replan_distance=1.2" in err
+    # with the run's setting the evaluation gets as far as the checkpoints (this folder has none)
+    assert evaluate.main([f"planners={run}", "scenarios=obs5", "episodes=1", "max_steps=2",
+                          "env.plan.replan_distance=1.2", f"out={tmp_path / 'x'}"]) == 2
+    assert f"planners: {run}: no checkpoint in" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+class _Stop(Exception):
+    """Raised by a stand-in for the first rollout."""
+
+
+def test_every_planner_runs_with_the_evaluations_robot_laser_and_plan(monkeypatch, tmp_path):
+    """`env.robot.v_max=0.5 env.laser.max_range=3.0 env.plan.subgoal_lookahead=1.5`: the environment of
+    the first rollout and the one its classic planner was made for have those settings (the run stops
+    there, before anything compiles; nothing is written)."""
+    seen = {}
+
+    def first_rollout(env, params, policy, *args, **kwargs):
+        seen["rollout"] = env.config
+        raise _Stop
+
+    def make_dwa(env):
+        seen["planner"] = env.config
+        return (lambda env, params: None), (lambda batch: None), (lambda *args: None)
+
+    monkeypatch.setattr(evaluate, "run_episodes", first_rollout)
+    monkeypatch.setattr(scenarios, "build_params", lambda env, scenario: None)
+    monkeypatch.setitem(evaluate.CLASSIC_PLANNERS, "dwa", ("DWA", make_dwa))
+    cfg = evaluate.parse(["planners=dwa", "scenarios=obs5", "episodes=1", "env.robot.v_max=0.5",
+                          "env.laser.max_range=3.0", "env.plan.subgoal_lookahead=1.5", f"out={tmp_path / 'x'}"])
+    with pytest.raises(_Stop):
+        evaluate.evaluate(cfg)
+    for config in (seen["rollout"], seen["planner"]):
+        assert (config.robot.v_max, config.laser.max_range, config.plan.subgoal_lookahead) == (0.5, 3.0, 1.5)
+        assert config.robot.radius == 0.3 and config.map.size == 200  # the rest as before
+    assert not (tmp_path / "x").exists()
 
 
 def test_output_paths_and_bad_values_exit_2(capsys, tmp_path):
@@ -472,8 +523,14 @@ def test_output_paths_and_bad_values_exit_2(capsys, tmp_path):
                           (["planners=dwa", f"out={afile / 'eval'}"], f"out: {afile} is a file, not a folder"),
                           (["scenarios=,"], "scenarios: empty list"),
                           (["progress=off"], "progress: must be auto, bar or log, got 'off'"),  # not False
+                          (["env.robot.v_max=-1"], "env.robot.v_max: must be > 0, got -1.0"),
+                          (["env.robot.radius=0.5"], "env.robot.radius: 0.5 m exceeds env.robot.clearance_range"),
+                          (["env.robot.radius=0.4"],  # 2 x 0.4 m + two 0.1 m cells: the 1 m doors (not a key here)
+                           "env: the settings do not fit the scenarios' maps (map.door_width: must exceed"),
+                          (["env.map.size=100"], "env.map: Key 'map' not in 'PolicySettings'"),
                           ([f"scenarios=map:{image}"], "give the map's .yaml, not its image")):
-        assert evaluate.main([f"out={tmp_path / 'x'}", *args]) == 2
+        # (an evaluation of one short episode, should a case not be refused)
+        assert evaluate.main([f"out={tmp_path / 'x'}", "scenarios=obs5", "episodes=1", "max_steps=1", *args]) == 2
         assert message in capsys.readouterr().err
     assert afile.read_text() == "keep me" and not (tmp_path / "x").exists()
 

@@ -910,6 +910,40 @@ def test_an_evaluated_agent_drives_as_its_network_says(cli_runs):
     assert np.ptp(rec.position[:, 0]) > 0.05 or np.ptp(rec.position[:, 1]) > 0.05  # it did drive
 
 
+def test_a_run_trained_with_another_robot_is_evaluated_with_its_own_settings(cli_runs, tmp_path, capsys):
+    """A run whose config says `env.robot.v_max=0.5` (a copy of the straight run: the limit is a number of
+    the state, so its checkpoint fits) is refused by an evaluation on the defaults, which names the key,
+    both values and what to pass; given `env.robot.v_max=0.5` the evaluation loads it, and on the same
+    first observation (the reset's: no velocity in it yet) its robot drives at half the first speed the
+    v_max 1 robot drives at (v = v_min + (mean + 1) / 2 x (v_max - v_min), v_min 0)."""
+    from holonav_jax import evaluate, scenarios
+
+    root, steps = cli_runs
+    assert steps["end"]["status"] == 0, steps["end"]["err"][-3000:]
+    slow_run = tmp_path / "slow"
+    shutil.copytree(root / "straight", slow_run)
+    cfg = cli.from_yaml(TrainConfig, (slow_run / "config.yaml").read_text())
+    slow_robot = dataclasses.replace(cfg.env.robot, v_max=0.5)
+    (slow_run / "config.yaml").write_text(cli.to_yaml(dataclasses.replace(
+        cfg, env=dataclasses.replace(cfg.env, robot=slow_robot))))
+    with pytest.raises(cli.UsageError, match=r"env\.robot\.v_max \(0\.5 in the run, 1\.0 here\)\. Pass "
+                                             r"env\.robot\.v_max=0\.5 to evaluate"):
+        evaluate.load_policy(f"{slow_run}@1", lambda agent: evaluate.env_for(agent, 64))
+
+    slow = evaluate.PolicySettings(robot=slow_robot)
+    empty = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
+                               goal_distance_min=5.0, goal_distance_max=7.0, num_maps=2, seed=1)
+    first_speed = {}
+    for name, settings in (("straight", None), ("slow", slow)):
+        env = evaluate.env_for(1, 64, settings=settings)
+        policy = evaluate.load_policy(f"{root / name if name == 'straight' else slow_run}@1",
+                                      lambda agent, s=settings: evaluate.env_for(agent, 64, settings=s))
+        _, rec = evaluate.run_episodes(env, scenarios.build_params(env, empty), policy, empty, 2, 1)
+        first_speed[name] = rec.speed[0]
+    assert first_speed["straight"].min() > 0.05  # it drives (the comparison below is not 0 = 0)
+    np.testing.assert_allclose(first_speed["slow"], 0.5 * first_speed["straight"], rtol=1e-5)
+
+
 def test_existing_run_folder_is_not_overwritten(cli_runs, capsys):
     root, _ = cli_runs
     before = (root / "straight" / "metrics.csv").read_bytes()

@@ -325,15 +325,10 @@ class NavEnv:
         features = None
         if observations.uses_plan(cfg.agent):  # static: agent 2 pays nothing for the plan features
             path, length, i = plan.points, plan.length, plan_index
-            remaining = planner.remaining_length(path, length, i)
-            # While a re-plan is still being traced, the rest is the geodesic from its last traced point.
-            last = planner.cell_of(path[jnp.maximum(length, 1) - 1], cfg.map.resolution)
-            last = jnp.clip(last, 0, cfg.map.size - 1)
-            remaining += jnp.where(plan.tracing, plan_field_at(last[0], last[1]), 0.0)
             features = observations.PlanFeatures(
                 subgoal=planner.subgoal(path, length, i, params.subgoal_lookahead, goal),
                 waypoints=planner.waypoints(path, length, i, cfg.plan.num_waypoints, cfg.plan.waypoint_spacing),
-                plan_length=remaining)
+                plan_length=planner.way_left(plan, i, plan_field_at, cfg.map.resolution, cfg.map.size, goal))
         return observations.observe(cfg.agent, scan, pose, goal, features)
 
     def _reset_from_pool(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:

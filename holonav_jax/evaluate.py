@@ -149,7 +149,7 @@ class EvalConfig:
     map_goal_distance_min: float = 3.0  # m, start-goal straight line on a map:<file> scenario
     map_goal_distance_max: float = 10.0
     episodes: int = 150  # per planner and scenario (paper)
-    max_steps: int = 600  # time limit in steps of 0.1 s (60 s)
+    max_steps: int = 600  # time limit in steps of env.robot.dt (0.1 s: 60 s)
     max_collisions: int = 0  # a successful episode has at most this many collisions
     # m: static obstacles' clearance is exact up to this far (farther reads as this); it sizes the window
     # of cells searched at every step: from robot.clearance_range (0.4 m) to 9.8 m (the 20 m map)

@@ -259,3 +259,18 @@ def remaining_length(path: jax.Array, length: jax.Array, start: jax.Array) -> ja
     """f32 metres along the plan from point `start` to its last point."""
     cum = arc_lengths(path)
     return cum[jnp.maximum(length, 1) - 1] - cum[start]
+
+
+def way_left(buffer: PlanBuffer, start: jax.Array, field_at, resolution: float, map_size: int,
+             goal_xy: jax.Array) -> jax.Array:
+    """f32 metres from plan point `start` to the goal: along the plan to its last point, then from there
+    on the cost-to-go field (read through `field_at`, see `descend`): 0 past a plan that ends at the goal,
+    the geodesic past a re-plan still being traced or a plan cut at the buffer's end. Where the field
+    has no way from the last point (a robot cut off from the goal on the known map: a one-point plan),
+    the straight line from it to the goal stands in, a lower bound, instead of 0, which reads "at the goal".
+    """
+    last_xy = buffer.points[jnp.maximum(buffer.length, 1) - 1]
+    last = jnp.clip(cell_of(last_xy, resolution), 0, map_size - 1)
+    beyond = field_at(last[0], last[1])
+    beyond = jnp.where(jnp.isfinite(beyond), jnp.maximum(beyond, 0.0), jnp.hypot(*(goal_xy - last_xy)))
+    return remaining_length(buffer.points, buffer.length, start) + beyond

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import holonav_jax
-from holonav_jax import observations
+from holonav_jax import observations, planner
 from tests import jitted
 
 # Paper Table I, inclusive index ranges for 360 beams and 50 waypoints.
@@ -102,6 +102,19 @@ def _plan_length_along_the_plan_and_while_a_re_plan_is_traced(env, params, state
     while bool(state.plan.tracing):
         obs, state, *_ = step(jax.random.PRNGKey(100), state, jnp.zeros(2), params)
     assert float(obs[index]) == pytest.approx(_arc(np.asarray(state.plan.points[:int(state.plan.length)])), abs=1e-4)
+    # Cut off from the goal on the known map (the plan field is made infinite 1 m round the robot): the
+    # re-plan is the robot's cell alone, and the feature is its straight line to the goal, not 0.
+    row, col = np.floor(np.asarray(pose[:2]) / res).astype(int)[::-1]
+    pocket = levels.plan_field.copy()
+    pocket[lid, max(row - 10, 0):row + 11, max(col - 10, 0):col + 11] = np.inf
+    cut_off = params._replace(pool=params.pool._replace(levels=params.pool.levels._replace(
+        plan_field=jnp.asarray(pocket))))
+    on_level_plan = state._replace(plan=planner.full_plan(params.pool.levels.plan[lid], levels.plan_length[lid]),
+                                   plan_index=jnp.int32(0), pose=jnp.asarray(pose))  # >= 1.5 m off it
+    obs, state, _, _, _, info = step(jax.random.PRNGKey(101), on_level_plan, jnp.zeros(2), cut_off)
+    assert bool(info["replanned"]) and int(state.plan.length) == 1 and not bool(state.plan.tracing)
+    cell = (np.array([col, row]) + 0.5) * res
+    assert float(obs[index]) == pytest.approx(float(np.hypot(*(levels.goal[lid] - cell))), abs=1e-4)
 
 
 @pytest.mark.parametrize("overrides, setting", [

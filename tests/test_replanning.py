@@ -68,6 +68,32 @@ def test_buffer_full_cuts_the_plan_like_the_full_trace():
     np.testing.assert_allclose(points[:, 0], (np.arange(12) + 0.5) * RES, atol=1e-6)
 
 
+def test_the_way_left_is_the_plan_then_the_field_or_the_straight_line_where_the_field_has_none():
+    """`planner.way_left` from plan point 2 on a 3 x 40 corridor (goal at column 39), by hand: a plan
+    traced to the goal is its own length; one still being traced (10 of 40 points) or cut at a
+    12-point buffer goes on along the field (to the geodesic, 0.1 m a cell); a robot in a pocket the
+    field cannot leave (a one-point plan) is its straight line to the goal, not 0."""
+    free = np.ones((3, 40), bool)
+    field = oracles.dijkstra(free, (1, 39), RES).astype(np.float32)
+    goal = jnp.asarray([39.5 * RES, 1.5 * RES])
+
+    def left(points, length, tracing, field=field):
+        buffer = planner.PlanBuffer(points=jnp.asarray(points, jnp.float32), length=jnp.int32(length),
+                                    head=jnp.zeros(2, jnp.int32), tracing=jnp.asarray(tracing))
+        return float(planner.way_left(buffer, jnp.int32(2), planner.field_lookup(jnp.asarray(field)), RES, 40, goal))
+
+    row = np.stack([(np.arange(40) + 0.5) * RES, np.full(40, 1.5 * RES)], axis=1)  # the plan along the middle
+    assert left(row, 40, False) == pytest.approx(3.7, abs=1e-5)  # points 2..39
+    assert left(row, 10, True) == pytest.approx(3.7, abs=1e-5)  # 0.7 m traced + 3.0 m of field from column 9
+    _, length, _ = _incremental(field, np.array([1, 0]), 5, 12)
+    assert length == 12 and left(row, 12, False) == pytest.approx(3.7, abs=1e-5)  # cut: 0.9 + 2.8
+    pocket = np.full_like(field, np.inf)
+    pocket[:, 30:] = field[:, 30:]  # columns 0..29 cannot reach the goal
+    one = np.repeat([[0.5 * RES, 0.5 * RES]], 40, axis=0)  # a one-point plan in the pocket (row 0, column 0)
+    assert left(one, 1, False, pocket) == pytest.approx(float(np.hypot(3.9, 0.1)), abs=1e-5)
+    assert left(one, 1, False) == pytest.approx(float(field[0, 0]), abs=1e-5)  # where the field has a way
+
+
 def _detour_pose(params, lid, min_plan_distance):
     """A free pose (clearance > 0.6 m, reachable) at least `min_plan_distance` from the level's plan."""
     levels = params.pool.levels

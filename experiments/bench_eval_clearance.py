@@ -31,8 +31,13 @@ def main(argv=None) -> int:
     ap.add_argument("--max-steps", type=int, default=600)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
-    policy = evaluate.load_policy(args.planner, lambda agent: evaluate.env_for(agent, args.max_steps))
-    env = evaluate.env_for(policy.agent, args.max_steps)
+    settings = evaluate.run_settings(args.planner)  # a run drives its own robot, laser and plan
+
+    def env_for(agent):
+        return evaluate.env_for(agent, args.max_steps, settings=settings)
+
+    policy = evaluate.load_policy(args.planner, env_for)
+    env = env_for(policy.agent)
     scenario = scenarios.resolve(args.scenario)[0]
     params = scenarios.build_params(env, scenario)
     reaches = (env.config.robot.clearance_range, evaluate.CLEARANCE_REACH)

@@ -189,8 +189,9 @@ class NavEnv:
 
     def observation_space(self, params: EnvParams) -> Box:
         """Bounds of the observation vector: the scan in m (0..laser.max_range), distances in m to the goal,
-        subgoal and waypoints (0..the map's diagonal), bearings in rad (-pi..pi), the plan's length in m
-        (0..plan.max_points diagonal cells)."""
+        subgoal and waypoints (0..the map's diagonal), bearings in rad (-pi..pi), the way left along the
+        plan in m (0..inf: the plan, then the geodesic beyond a plan still being traced or cut at
+        plan.max_points, which no small bound caps)."""
         cfg = self.config
         n = observations.size(cfg.agent, cfg.laser.num_beams, cfg.plan.num_waypoints)
         low, high = np.zeros(n, np.float32), np.zeros(n, np.float32)
@@ -199,7 +200,7 @@ class NavEnv:
             if name == "scan":
                 high[idx] = cfg.laser.max_range
             elif name == "plan_length":
-                high[idx] = np.sqrt(2.0) * cfg.plan.max_points * cfg.map.resolution
+                high[idx] = np.inf
             else:  # (rho, phi) pairs
                 low[idx] = np.tile([0.0, -np.pi], (idx.stop - idx.start) // 2)
                 high[idx] = np.tile([diagonal, np.pi], (idx.stop - idx.start) // 2)

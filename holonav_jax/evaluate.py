@@ -245,6 +245,15 @@ def run_config(name: str):
         raise UsageError(f"planners: {name}: cannot read {run / 'config.yaml'} ({reason})") from None
 
 
+def run_settings(name: str) -> PolicySettings:
+    """The robot, laser and plan settings planner `name` needs: a run's from its config.yaml (UsageError
+    naming it if unreadable), the defaults for a classic planner (which drives any robot)."""
+    if name in CLASSIC:
+        return PolicySettings()
+    env = run_config(name).env
+    return PolicySettings(**{section: getattr(env, section) for section in POLICY_SECTIONS})
+
+
 def _differences(trained: Any, evaluated: Any, prefix: str) -> list[tuple[str, Any, Any]]:
     """(key, value in the run, value in the evaluation) for each field of two config sections that differs."""
     return [(f"{prefix}.{f.name}", getattr(trained, f.name), getattr(evaluated, f.name))
@@ -657,18 +666,18 @@ def trajectory_figure(out: Path, scenario, occupied, goal, runs: list[tuple[str,
 def staged_output(out: Path, replace: bool):
     """A hidden folder inside `out` (created if missing) to write an evaluation to. When the block ends
     normally its files move into `out`, with `replace` after the earlier evaluation's results and figures
-    are removed from it; on an error or Ctrl-C the folder is removed and `out` stays as it was (one this
-    call created is removed again)."""
-    created = not out.exists()
+    are removed from it; on an error or Ctrl-C the folder is removed and `out` stays as it was (the
+    folders this call created, `out` and its missing parents, are removed again)."""
+    created = [folder for folder in (out, *out.parents) if not folder.exists()]  # out first
     out.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
     try:
         yield staging
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
-        if created:
-            with contextlib.suppress(OSError):  # not if something else has written into it meanwhile
-                out.rmdir()
+        with contextlib.suppress(OSError):  # not one something else has written into meanwhile
+            for folder in created:
+                folder.rmdir()
         raise
     if replace:
         for name in RESULT_FILES:
@@ -794,7 +803,8 @@ def parse(argv: Sequence[str]) -> EvalConfig:
         message = re.sub(rf"(?<![\w.])({sections})\.", r"env.\1.", str(err))  # the keys as typed here
         if message.startswith("env."):
             raise UsageError(message) from None
-        raise UsageError(f"env: the settings do not fit the scenarios' maps ({message})") from None
+        raise UsageError(f"env: the settings conflict with one the evaluation keeps at its default (the maps', "
+                         f"crowd's and rewards' are not keys here): {message}") from None
     lowest, highest = shape.robot.clearance_range, max_clearance_reach(shape)
     if not lowest <= cfg.clearance_reach <= highest:  # (NaN too)
         raise UsageError(f"clearance_reach: must be in {lowest:g}..{highest:g} m (from the step's own "

@@ -265,7 +265,8 @@ def way_left(buffer: PlanBuffer, start: jax.Array, field_at, resolution: float, 
              goal_xy: jax.Array) -> jax.Array:
     """f32 metres from plan point `start` to the goal: along the plan to its last point, then from there
     on the cost-to-go field (read through `field_at`, see `descend`): 0 past a plan that ends at the goal,
-    the geodesic past a re-plan still being traced or a plan cut at the buffer's end. Where the field
+    the geodesic past a re-plan still being traced or one cut at the buffer's end (before 2026-12-21 a
+    cut plan counted alone). Where the field
     has no way from the last point (a robot cut off from the goal on the known map: a one-point plan),
     the straight line from it to the goal stands in, a lower bound, instead of 0, which reads "at the goal".
     """

@@ -277,7 +277,17 @@ def test_merge_refuses_results_of_other_settings(cli_out, tmp_path, capsys):
     assert "env.robot.radius differs" in capsys.readouterr().err and not (tmp_path / "merged").exists()
     evaluate.write_settings(other, {k: v for k, v in recorded.items() if k != "env"})
     assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 0
-    assert evaluate.read_settings(tmp_path / "merged")["env.robot.radius"] == 0.3  # and merged ones read back
+    shutil.rmtree(tmp_path / "merged")
+    third = tmp_path / "third"  # both at 0.25: merged, and the merged folder reads 0.25 back
+    shutil.copytree(other, third)
+    for folder in (other, third):
+        evaluate.write_settings(folder, {**recorded, "env": {**recorded["env"], "robot": {
+            **recorded["env"]["robot"], "radius": 0.25}}})
+    (third / "results.csv").write_text((other / "results.csv").read_text().replace(" copy", " third"))
+    (third / "episodes.csv").write_text((other / "episodes.csv").read_text().replace(" copy", " third"))
+    assert merge_eval.main([str(other), str(third), "--out", str(tmp_path / "merged")]) == 0
+    assert evaluate.read_settings(tmp_path / "merged")["env.robot.radius"] == 0.25
+    evaluate.write_settings(other, {k: v for k, v in recorded.items() if k != "env"})
     capsys.readouterr()
     shutil.rmtree(tmp_path / "merged")
     # a folder from before it was recorded ran on today's step: comparable
@@ -490,7 +500,7 @@ class _Stop(Exception):
 def test_every_planner_runs_with_the_evaluations_robot_laser_and_plan(monkeypatch, tmp_path):
     """`env.robot.v_max=0.5 env.laser.max_range=3.0 env.plan.subgoal_lookahead=1.5`: the environment of
     the first rollout and the one its classic planner was made for have those settings (the run stops
-    there, before anything compiles; nothing is written)."""
+    there, before anything compiles; nothing is written, not even the folders `out` would have needed)."""
     seen = {}
 
     def first_rollout(env, params, policy, *args, **kwargs):
@@ -505,7 +515,7 @@ def test_every_planner_runs_with_the_evaluations_robot_laser_and_plan(monkeypatc
     monkeypatch.setattr(scenarios, "build_params", lambda env, scenario: None)
     monkeypatch.setitem(evaluate.CLASSIC_PLANNERS, "dwa", ("DWA", make_dwa))
     cfg = evaluate.parse(["planners=dwa", "scenarios=obs5", "episodes=1", "env.robot.v_max=0.5",
-                          "env.laser.max_range=3.0", "env.plan.subgoal_lookahead=1.5", f"out={tmp_path / 'x'}"])
+                          "env.laser.max_range=3.0", "env.plan.subgoal_lookahead=1.5", f"out={tmp_path / 'x' / 'y'}"])
     with pytest.raises(_Stop):
         evaluate.evaluate(cfg)
     for config in (seen["rollout"], seen["planner"]):
@@ -526,7 +536,9 @@ def test_output_paths_and_bad_values_exit_2(capsys, tmp_path):
                           (["env.robot.v_max=-1"], "env.robot.v_max: must be > 0, got -1.0"),
                           (["env.robot.radius=0.5"], "env.robot.radius: 0.5 m exceeds env.robot.clearance_range"),
                           (["env.robot.radius=0.4"],  # 2 x 0.4 m + two 0.1 m cells: the 1 m doors (not a key here)
-                           "env: the settings do not fit the scenarios' maps (map.door_width: must exceed"),
+                           "evaluation keeps at its default (the maps', crowd's and rewards' are not keys here): "
+                           "map.door_width: must exceed"),
+                          (["env.robot.clearance_range=0.3"], "rewards' are not keys here): reward.safe_distance"),
                           (["env.map.size=100"], "env.map: Key 'map' not in 'PolicySettings'"),
                           ([f"scenarios=map:{image}"], "give the map's .yaml, not its image")):
         # (an evaluation of one short episode, should a case not be refused)

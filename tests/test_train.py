@@ -931,6 +931,7 @@ def test_a_run_trained_with_another_robot_is_evaluated_with_its_own_settings(cli
         evaluate.load_policy(f"{slow_run}@1", lambda agent: evaluate.env_for(agent, 64))
 
     slow = evaluate.PolicySettings(robot=slow_robot)
+    assert evaluate.run_settings(f"{slow_run}@1") == slow and evaluate.run_settings("dwa") == evaluate.PolicySettings()
     empty = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
                                goal_distance_min=5.0, goal_distance_max=7.0, num_maps=2, seed=1)
     first_speed = {}

@@ -289,6 +289,10 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
         needed = " ".join(f"{key}={run_value}" for key, run_value, _ in differing)
         raise UsageError(f"planners: {name} was trained with other settings than this evaluation's: {found}. "
                          f"Pass {needed} to evaluate every planner with the run's settings")
+    if cfg.env.map.resolution != eval_cfg.map.resolution:  # the waypoints' spacing in metres, the scan's grid
+        raise UsageError(f"planners: {name} was trained on maps of {cfg.env.map.resolution} m cells; the scenarios "
+                         f"are built of {eval_cfg.map.resolution} m cells (the run's env.map.resolution, which an "
+                         "evaluation cannot change)")
     prog = trainer.make_program(cfg)
     abstract = jax.eval_shape(trainer.make_init(prog), jax.random.split(jax.random.PRNGKey(0), cfg.num_seeds))
     try:

@@ -464,9 +464,10 @@ def test_a_seed_the_run_did_not_train_exits_2(suffix, message, capsys, tmp_path)
 
 
 def test_a_run_the_evaluation_cannot_read_or_replay_exits_2_naming_why(capsys, tmp_path):
-    """A config.yaml with a key this code does not know (another version's run), a malformed one, and a
-    run trained with another plan setting than the evaluation's: exit 2, naming the file or the setting
-    with both values (the last before any checkpoint is read: the folder has none)."""
+    """A config.yaml with a key this code does not know (another version's run), a malformed one, a
+    run trained with another plan setting than the evaluation's (unless it is given) and one trained on
+    another cell size: exit 2, naming the file or the setting with both values (the last ones before any
+    checkpoint is read: the folder has none)."""
     def run_folder(name, text):
         run = tmp_path / name
         (run / "checkpoints").mkdir(parents=True)
@@ -491,6 +492,12 @@ def test_a_run_the_evaluation_cannot_read_or_replay_exits_2_naming_why(capsys, t
                           "env.plan.replan_distance=1.2", f"out={tmp_path / 'x'}"]) == 2
     assert f"planners: {run}: no checkpoint in" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    # a run trained on another cell size cannot be evaluated on the scenarios (built of 0.1 m cells)
+    finer = run_folder("finer", cli.to_yaml(cfg.__class__(**{**cfg.__dict__, "env": cfg.env.replace(**{
+        "map.resolution": 0.05})})))
+    assert evaluate.main([f"planners={finer}", "scenarios=obs5", "episodes=1", "max_steps=2",
+                          f"out={tmp_path / 'x'}"]) == 2
+    assert "trained on maps of 0.05 m cells; the scenarios are built of 0.1 m cells" in capsys.readouterr().err
 
 
 class _Stop(Exception):

@@ -21,6 +21,14 @@ distances and map files, ...; exit 2 naming the setting); a folder without one (
   until the time limit (in evaluation a collision stops the robot's move but not the episode), so its
   path length, time and smoothness measure something else.
 
+Episode `e` of a scenario is the same whatever `episodes` an evaluation ran (its seed is the scenario's
+seed folded with `e`), so an evaluation of 30 episodes shares its episodes with the first 30 of one of
+150: `--shared-episodes` pairs on the episodes both planners ran (otherwise different episode sets are
+an error). `--pooled` adds, for each pair of planners, one row over the episodes of every scenario
+compared (one McNemar test or one paired t test on all of them). `--only FILE NAME` (repeatable) reads
+only the named planners from that file (the others' rows are left out), e.g. an older evaluation of
+a planner that another file also holds.
+
 Prints one markdown table. A p-value is per comparison: with many comparisons, expect some small ones
 by chance.
 """
@@ -72,15 +80,28 @@ def check_settings(paths: list[Path]) -> list[Path]:
     return [path for path, s in settings.items() if s is None]
 
 
-def read_episodes(paths: list[Path]) -> dict[tuple[str, str], dict[int, dict[str, float]]]:
-    """{(planner, scenario): {episode: {metric: value}}} over every file; a planner may be in one file only."""
+def read_episodes(paths: list[Path], only: dict[Path, set[str]] | None = None,
+                  ) -> dict[tuple[str, str], dict[int, dict[str, float]]]:
+    """{(planner, scenario): {episode: {metric: value}}} over every file; a planner may be in one file only.
+
+    `only`: {file: planners}: from a file named there only those planners are read (InputError for a
+    file that is not among `paths` or a planner the file does not hold); the other files are read whole.
+    """
+    only = {path.resolve(): names for path, names in (only or {}).items()}
+    for path in only:
+        if path not in {p.resolve() for p in paths}:
+            raise InputError(f"--only: {path} is not among the files")
     table: dict[tuple[str, str], dict[int, dict[str, float]]] = {}
     origin: dict[tuple[str, str], Path] = {}
     for path in paths:
         if not path.is_file():
             raise InputError(f"{path}: no such file (pass the episodes.csv of an evaluation)")
+        held: set[str] = set()
         with path.open() as f:
             for row in csv.DictReader(f):
+                held.add(row["planner"])
+                if path.resolve() in only and row["planner"] not in only[path.resolve()]:
+                    continue
                 key = (row["planner"], row["scenario"])
                 if key in origin and origin[key] != path:
                     raise InputError(f"planner {key[0]!r} on {key[1]} is in both {origin[key]} and {path}: "
@@ -88,6 +109,8 @@ def read_episodes(paths: list[Path]) -> dict[tuple[str, str], dict[int, dict[str
                 origin[key] = path
                 values = {k: float(v) for k, v in row.items() if k not in ("planner", "scenario", "episode", "map")}
                 table.setdefault(key, {})[int(row["episode"])] = values
+        for name in sorted(only.get(path.resolve(), set()) - held):
+            raise InputError(f"--only: {path} holds no planner {name!r} (it holds {', '.join(sorted(held))})")
     if not table:
         raise InputError(f"no episodes in {', '.join(map(str, paths))}")
     return table
@@ -103,12 +126,22 @@ def mcnemar_p(only_first: int, only_second: int) -> float:
     return min(1.0, float(2 * tail))
 
 
-def compare(first: dict[int, dict[str, float]], second: dict[int, dict[str, float]], metric: str,
-            both_succeeded: bool) -> tuple[int, float, float, float, float, float, float]:
-    """(pairs, mean first, mean second, difference, low, high, p) over the episodes both planners ran."""
-    episodes = sorted(first)
-    if sorted(second) != episodes:
-        raise InputError("the two planners ran different episodes (evaluate both with the same `episodes`)")
+def compare(first: dict, second: dict, metric: str, both_succeeded: bool, shared_episodes: bool = False,
+            ) -> tuple[int, float, float, float, float, float, float]:
+    """(pairs, mean first, mean second, difference, low, high, p) over the episodes both planners ran.
+
+    `first`, `second`: {episode: {metric: value}} (any sortable episode key). With `shared_episodes`
+    the episodes only one of them ran are left out; otherwise they must have run the same ones.
+    """
+    if shared_episodes:
+        episodes = sorted(first.keys() & second.keys())
+        if not episodes:
+            raise InputError("the two planners share no episode")
+    else:
+        episodes = sorted(first)
+        if sorted(second) != episodes:
+            raise InputError("the two planners ran different episodes (evaluate both with the same `episodes`, "
+                             "or pass --shared-episodes to pair on the episodes both ran)")
     a = np.array([first[e][metric] for e in episodes])
     b = np.array([second[e][metric] for e in episodes])
     if metric in RATE_METRICS:
@@ -133,9 +166,13 @@ def compare(first: dict[int, dict[str, float]], second: dict[int, dict[str, floa
     return n, float(a.mean()), float(b.mean()), mean, mean - half, mean + half, p
 
 
+POOLED = "all {} scenarios"  # the scenario column of a --pooled row
+
+
 def comparisons(table, metric: str, scenarios: list[str] | None, reference: str | None,
-                both_succeeded: bool) -> list[Comparison]:
-    """Every pair of planners (or each against `reference`) on each scenario they share."""
+                both_succeeded: bool, shared_episodes: bool = False, pooled: bool = False) -> list[Comparison]:
+    """Every pair of planners (or each against `reference`) on each scenario they share; with `pooled`,
+    after them one row per pair over the episodes of all those scenarios together."""
     planners = sorted({p for p, _ in table})
     all_scenarios = sorted({s for _, s in table})
     for s in scenarios or []:
@@ -151,15 +188,25 @@ def comparisons(table, metric: str, scenarios: list[str] | None, reference: str 
     else:
         pairs = [(p, reference) for p in planners if p != reference]
     out = []
+    shared: dict[tuple[str, str], list[str]] = {pair: [] for pair in pairs}
     for scenario in scenarios or all_scenarios:
         for first, second in pairs:
             if (first, scenario) not in table or (second, scenario) not in table:
                 continue
             try:
-                stats = compare(table[first, scenario], table[second, scenario], metric, both_succeeded)
+                stats = compare(table[first, scenario], table[second, scenario], metric, both_succeeded,
+                                shared_episodes)
             except InputError as err:
                 raise InputError(f"{first} against {second} on {scenario}: {err}") from None
             out.append(Comparison(first, second, scenario, *stats))
+            shared[first, second].append(scenario)
+    if pooled:
+        for (first, second), names in shared.items():
+            if not names:
+                continue
+            episodes = [{(s, e): v for s in names for e, v in table[planner, s].items()} for planner in (first, second)]
+            out.append(Comparison(first, second, POOLED.format(len(names)),
+                                  *compare(*episodes, metric, both_succeeded, shared_episodes)))
     return out
 
 
@@ -184,11 +231,21 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", help="compare every planner with this one (default: every pair)")
     ap.add_argument("--all-episodes", action="store_true",
                     help="for metrics other than rates, count episodes that a planner failed as well")
+    ap.add_argument("--shared-episodes", action="store_true",
+                    help="pair on the episodes both planners ran (e.g. 30 against the first 30 of 150)")
+    ap.add_argument("--pooled", action="store_true",
+                    help="add one row per pair of planners over all the scenarios compared")
+    ap.add_argument("--only", nargs=2, action="append", metavar=("FILE", "NAME"), default=[],
+                    help="from FILE (one of the files) read only planner NAME (repeatable)")
     args = ap.parse_args(argv)
+    only: dict[Path, set[str]] = {}
+    for file, name in args.only:
+        only.setdefault(Path(file), set()).add(name)
     try:
-        table = read_episodes(args.files)
+        table = read_episodes(args.files, only)
         unchecked = check_settings(args.files)
-        rows = comparisons(table, args.metric, args.scenario, args.reference, both_succeeded=not args.all_episodes)
+        rows = comparisons(table, args.metric, args.scenario, args.reference, both_succeeded=not args.all_episodes,
+                           shared_episodes=args.shared_episodes, pooled=args.pooled)
     except InputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

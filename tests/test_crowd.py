@@ -107,3 +107,20 @@ def test_a_scenario_s_crowd_is_the_one_its_row_describes(name, count, low, high)
     np.testing.assert_array_equal(members.active.sum(axis=1), count)
     speeds = members.speed[members.active]
     assert ((low <= speeds) & (speeds <= high)).all()
+
+
+@pytest.mark.xdist_group("evaluation")
+def test_an_evaluation_episode_is_the_same_whatever_the_episode_count():
+    """Episode e of a scenario starts from the same state in an evaluation of 2 episodes and of 4 (what
+    `experiments/paired_eval.py --shared-episodes` pairs on): same map, start, goal and crowd."""
+    scenario = scenarios.SCENARIOS["obs5"]
+    env = evaluate.env_for(2, 200)
+    params = scenarios.build_params(env, scenario)
+    states = []
+    for episodes in (2, 4):
+        keys = scenarios.episode_keys(scenario, episodes)
+        levels = scenarios.episode_levels(scenario, episodes)
+        states.append(jax.device_get(jax.vmap(env.reset_on_level, in_axes=(0, None, 0))(keys, params, levels)))
+    (obs2, state2), (obs4, state4) = states
+    jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b[:2]), (obs2, state2), (obs4, state4))
+    assert not np.array_equal(state4.crowd.position[0], state4.crowd.position[1])  # the episodes do differ

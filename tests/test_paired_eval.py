@@ -106,3 +106,59 @@ def test_evaluations_of_other_settings_or_maps_are_not_paired(tmp_path, capsys):
 def test_a_file_without_episodes_is_named(tmp_path, capsys):
     empty = write_episodes(tmp_path / "empty.csv", [])
     assert paired_eval.main([str(empty)]) == 2 and "no episodes in" in capsys.readouterr().err
+
+
+def test_shared_episodes_pair_an_evaluation_with_the_first_episodes_of_a_longer_one(tmp_path, capsys):
+    # B ran episodes 0-4, A the first 3 of them: only those 3 pair (A alone succeeds in 0 and 2)
+    rows = [("A", "s", e, v, 10.0) for e, v in enumerate([1, 1, 1])]
+    rows += [("B", "s", e, v, 10.0) for e, v in enumerate([0, 1, 0, 1, 1])]
+    path = write_episodes(tmp_path / "e.csv", rows)
+    table = paired_eval.read_episodes([path])
+    with pytest.raises(paired_eval.InputError, match="--shared-episodes"):
+        paired_eval.comparisons(table, "success", None, None, True)
+    (row,) = paired_eval.comparisons(table, "success", None, None, True, shared_episodes=True)
+    assert (row.pairs, row.mean_first, row.mean_second) == (3, 1.0, pytest.approx(1 / 3))
+    assert row.p_value == pytest.approx(2 / 4)  # 2 discordant, both one way: 2 x (1/2)^2
+    assert paired_eval.main([str(path), "--shared-episodes"]) == 0
+    assert "| s | A | B | 3 | 1.000 | 0.333 | +0.667 | 0.5 |" in capsys.readouterr().out
+    disjoint = write_episodes(tmp_path / "d.csv", [("A", "s", 0, 1, 1.0), ("B", "s", 1, 1, 1.0)])
+    with pytest.raises(paired_eval.InputError, match="A against B on s: the two planners share no episode"):
+        paired_eval.comparisons(paired_eval.read_episodes([disjoint]), "success", None, None, True, True)
+
+
+def test_pooled_row_tests_the_episodes_of_every_scenario_together(tmp_path):
+    # s1: A alone succeeds in 3 episodes; s2: A alone in 2, B alone in 1. Pooled: 5 against 1 of 10 pairs
+    a = {"s1": [1, 1, 1, 0], "s2": [1, 1, 0, 1, 1, 0]}
+    b = {"s1": [0, 0, 0, 0], "s2": [0, 0, 1, 1, 1, 0]}
+    rows = [(p, s, e, v, 10.0 + e) for p, runs in (("A", a), ("B", b)) for s, vs in runs.items()
+            for e, v in enumerate(vs)]
+    rows += [("A", "s1", 9, 1, 5.0), ("B", "s1", 9, 1, 7.0)]  # both succeed: a path length to pool
+    rows += [("A", "s2", 9, 1, 6.0), ("B", "s2", 9, 1, 6.5)]
+    table = paired_eval.read_episodes([write_episodes(tmp_path / "e.csv", rows)])
+    *per_scenario, pooled = paired_eval.comparisons(table, "success", None, "B", True, pooled=True)
+    assert [r.scenario for r in per_scenario] == ["s1", "s2"] and pooled.scenario == "all 2 scenarios"
+    assert pooled.pairs == 12 and pooled.mean_first == pytest.approx(9 / 12)
+    assert pooled.mean_second == pytest.approx(5 / 12)
+    assert pooled.p_value == pytest.approx(2 * (1 + 6) / 64)  # Binomial(6, 1/2): P(X <= 1), doubled
+    (*_, path) = paired_eval.comparisons(table, "path_length", None, "B", True, pooled=True)
+    # both succeeded: s1 episode 9 (-2.0), s2 episodes 3, 4 (0, 0) and 9 (-0.5)
+    d = np.array([-2.0, 0.0, 0.0, -0.5])
+    assert path.pairs == 4 and path.difference == pytest.approx(d.mean())
+    half = 3.182446 * d.std(ddof=1) / 2  # t_{0.975, 3} (tables)
+    assert (path.low, path.high) == pytest.approx((d.mean() - half, d.mean() + half))
+
+
+def test_only_reads_the_named_planners_of_a_file(tmp_path, capsys):
+    """Two files hold planner T (an older and a newer evaluation): --only picks one of them."""
+    old = write_episodes(tmp_path / "old.csv", [("T", "s", 0, 0, 1.0), ("A", "s", 0, 1, 1.0)])
+    new = write_episodes(tmp_path / "new.csv", [("T", "s", 0, 1, 1.0)])
+    assert paired_eval.main([str(old), str(new)]) == 2
+    assert "'T' on s is in both" in capsys.readouterr().err
+    assert paired_eval.main([str(old), str(new), "--only", str(old), "A"]) == 0
+    assert "| s | A | T | 1 | 1.000 | 1.000 | +0.000 | 1 |" in capsys.readouterr().out  # the new T: 1
+    table = paired_eval.read_episodes([old, new], {old: {"A"}})
+    assert sorted(table) == [("A", "s"), ("T", "s")] and table["T", "s"][0]["success"] == 1.0
+    assert paired_eval.main([str(old), "--only", str(old), "X"]) == 2
+    assert "--only: " in (err := capsys.readouterr().err) and "holds no planner 'X' (it holds A, T)" in err
+    assert paired_eval.main([str(old), "--only", str(tmp_path / "other.csv"), "A"]) == 2
+    assert "is not among the files" in capsys.readouterr().err

@@ -10,7 +10,7 @@
 # but no omegaconf, and it cannot reach the network. Once, here:
 #   echo /.whl/ >> .git/info/exclude
 #   python3 -m pip download --no-deps --only-binary=:all: -d .whl omegaconf==2.4.0   # needs only PyYAML
-# then run with the device tool, carry [".whl"], e.g. timeout 540:
+# then run with the device tool, carry [".whl"], timeout_s 580:
 #   bash experiments/gpu_check.sh
 set -uo pipefail
 OUT=${OUT:-gpu_check}
@@ -26,9 +26,15 @@ export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
   python3 -c "import jax; print('jax', jax.__version__, jax.devices())"; } 2>&1 | tee "$OUT/gpu.txt"
 
 # Correctness on the GPU first: laser, planner, environment, PPO maths, learning (in-process tests),
-# in one process (pyproject's addopts ask for pytest-xdist workers, which would share the one GPU).
-timeout 300 python3 -m pytest -q -x -p no:xdist -o addopts=-ra tests/test_lidar.py tests/test_planner.py tests/test_env.py \
-    tests/test_ppo.py tests/test_learning.py 2>&1 | tee "$OUT/tests.log"
+# in one process (pyproject's addopts ask for pytest-xdist workers, which would share the one GPU);
+# 71 tests, 236 s on the 2-core CPU VM of 2026-12-21 with the precision below.
+# Without -x: one failure should not hide the others, the device time being minutes per session.
+# The oracles' tolerances are float32's; on an H100 XLA multiplies float32 matrices in TF32 by default
+# (a 10-bit mantissa), so the tests ask for full float32 products. The benchmarks keep the default.
+JAX_DEFAULT_MATMUL_PRECISION=highest timeout 260 python3 -m pytest -q -p no:xdist -o addopts=-ra \
+    tests/test_lidar.py tests/test_planner.py tests/test_env.py tests/test_ppo.py tests/test_learning.py \
+    2>&1 | tee "$OUT/tests.log"
 
-timeout 240 python3 experiments/bench_train.py preset=gpu --chunks 3 2>&1 | tee "$OUT/bench_gpu.md"
-timeout 120 python3 experiments/bench_train.py --chunks 3 2>&1 | tee "$OUT/bench_cpu.md"
+# The timeouts sum to 540 s, under the device's 600 s per command; what a cut step wrote stays in $OUT.
+timeout 200 python3 experiments/bench_train.py preset=gpu --chunks 3 2>&1 | tee "$OUT/bench_gpu.md"
+timeout 80 python3 experiments/bench_train.py --chunks 3 2>&1 | tee "$OUT/bench_cpu.md"

@@ -66,7 +66,7 @@ python -m holonav_jax.evaluate planners="$default_run,$mixed_run" scenarios=all 
 python -m holonav_jax.evaluate planners="$default_run,$mixed_run" scenarios="map:$office" \
   map_goal_distance_min=8 map_goal_distance_max=20 episodes="$episodes" out="$eval_office"
 python experiments/compare_runs.py "$default_run" "$mixed_run" --stage 7
-python experiments/paired_eval.py "$eval_scenarios/episodes.csv" --metric success
+python experiments/paired_eval.py "$eval_scenarios/episodes.csv" --metric success --pooled
 python experiments/paired_eval.py "$eval_office/episodes.csv" --metric success
 python experiments/per_map.py "$eval_office"
 python -m holonav_jax.plots "$default_run" "$mixed_run" --out "$eval_scenarios/training"

@@ -25,7 +25,8 @@ Episode `e` of a scenario is the same whatever `episodes` an evaluation ran (its
 seed folded with `e`), so an evaluation of 30 episodes shares its episodes with the first 30 of one of
 150: `--shared-episodes` pairs on the episodes both planners ran (otherwise different episode sets are
 an error). `--pooled` adds, for each pair of planners, one row over the episodes of every scenario
-compared (one McNemar test or one paired t test on all of them). `--only FILE NAME` (repeatable) reads
+compared (one McNemar test or one paired t test on all of them). `--holm` adds Holm-adjusted p-values
+over every row printed, for reading many comparisons at once. `--only FILE NAME` (repeatable) reads
 only the named planners from that file (the others' rows are left out), e.g. an older evaluation of
 a planner that another file also holds.
 
@@ -62,6 +63,8 @@ class Comparison(NamedTuple):
     low: float  # 95 % interval of the difference (NaN for rates: the test is exact instead)
     high: float
     p_value: float
+    only_first: int | None = None  # rates: episodes where only the first planner scored 1 (None otherwise)
+    only_second: int | None = None
 
 
 class InputError(ValueError):
@@ -127,8 +130,9 @@ def mcnemar_p(only_first: int, only_second: int) -> float:
 
 
 def compare(first: dict, second: dict, metric: str, both_succeeded: bool, shared_episodes: bool = False,
-            ) -> tuple[int, float, float, float, float, float, float]:
-    """(pairs, mean first, mean second, difference, low, high, p) over the episodes both planners ran.
+            ) -> tuple:
+    """(pairs, mean first, mean second, difference, low, high, p) over the episodes both planners ran;
+    for a rate metric also the two discordant counts (only first, only second).
 
     `first`, `second`: {episode: {metric: value}} (any sortable episode key). With `shared_episodes`
     the episodes only one of them ran are left out; otherwise they must have run the same ones.
@@ -147,7 +151,7 @@ def compare(first: dict, second: dict, metric: str, both_succeeded: bool, shared
     if metric in RATE_METRICS:
         only_first, only_second = int(np.sum((a == 1) & (b == 0))), int(np.sum((a == 0) & (b == 1)))
         return (len(a), float(a.mean()), float(b.mean()), float(a.mean() - b.mean()), math.nan, math.nan,
-                mcnemar_p(only_first, only_second))
+                mcnemar_p(only_first, only_second), only_first, only_second)
     keep = np.isfinite(a) & np.isfinite(b)
     if both_succeeded:
         keep &= np.array([first[e]["success"] == 1 and second[e]["success"] == 1 for e in episodes])
@@ -210,16 +214,38 @@ def comparisons(table, metric: str, scenarios: list[str] | None, reference: str 
     return out
 
 
-def markdown(rows: list[Comparison], metric: str) -> str:
-    """One table row per comparison; rates get the McNemar p, other metrics an interval and a p."""
+def holm(p_values: list[float]) -> list[float]:
+    """Holm's step-down adjustment of p-values for testing them all at once (in the input's order): the
+    k-th smallest becomes max over j <= k of min(1, (m - j + 1) p_(j)). An adjusted p below alpha keeps
+    the chance of any false rejection among the m below alpha. NaN (no test) stays NaN and is not counted."""
+    tested = sorted((p, i) for i, p in enumerate(p_values) if not math.isnan(p))
+    out = [math.nan] * len(p_values)
+    running = 0.0
+    for rank, (p, i) in enumerate(tested):
+        running = max(running, min(1.0, (len(tested) - rank) * p))
+        out[i] = running
+    return out
+
+
+def markdown(rows: list[Comparison], metric: str, adjusted: list[float] | None = None) -> str:
+    """One table row per comparison; rates get the discordant counts and the McNemar p, other metrics
+    an interval and a p; `adjusted` (one per row, e.g. `holm`) adds a column."""
     rate = metric in RATE_METRICS
-    tail = "McNemar p (exact)" if rate else "95 % interval of A - B | p"
-    lines = [f"| scenario | A | B | episodes | {metric} A | {metric} B | A - B | {tail} |",
-             "|---|---|---|---|---|---|---|" + ("---|" if rate else "---|---|")]
-    for r in rows:
-        stats = f"{r.p_value:.3g}" if rate else f"[{r.low:+.3f}, {r.high:+.3f}] | {r.p_value:.3g}"
-        lines.append(f"| {r.scenario} | {r.first} | {r.second} | {r.pairs} | {r.mean_first:.3f} | "
-                     f"{r.mean_second:.3f} | {r.difference:+.3f} | {stats} |")
+    tail = "A only | B only | McNemar p (exact)" if rate else "95 % interval of A - B | p"
+    header = f"| scenario | A | B | episodes | {metric} A | {metric} B | A - B | {tail} |"
+    if adjusted is not None:
+        header += " Holm p |"
+    lines = [header, "|---" * header.count(" | ") + "|---|"]
+    for i, r in enumerate(rows):
+        if rate:
+            stats = f"{r.only_first} | {r.only_second} | {r.p_value:.3g}"
+        else:
+            stats = f"[{r.low:+.3f}, {r.high:+.3f}] | {r.p_value:.3g}"
+        line = (f"| {r.scenario} | {r.first} | {r.second} | {r.pairs} | {r.mean_first:.3f} | "
+                f"{r.mean_second:.3f} | {r.difference:+.3f} | {stats} |")
+        if adjusted is not None:
+            line += f" {adjusted[i]:.3g} |"
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -235,6 +261,8 @@ def main(argv=None) -> int:
                     help="pair on the episodes both planners ran (e.g. 30 against the first 30 of 150)")
     ap.add_argument("--pooled", action="store_true",
                     help="add one row per pair of planners over all the scenarios compared")
+    ap.add_argument("--holm", action="store_true",
+                    help="add Holm-adjusted p-values over every row of the table (many comparisons at once)")
     ap.add_argument("--only", nargs=2, action="append", metavar=("FILE", "NAME"), default=[],
                     help="from FILE (one of the files) read only planner NAME (repeatable)")
     args = ap.parse_args(argv)
@@ -252,7 +280,7 @@ def main(argv=None) -> int:
     if unchecked:
         print(f"note: {', '.join(map(str, unchecked))}: no eval_config.yaml beside it (evaluated before "
               "2026-12-17), its settings are not checked", file=sys.stderr)
-    print(markdown(rows, args.metric))
+    print(markdown(rows, args.metric, holm([r.p_value for r in rows]) if args.holm else None))
     return 0
 
 

@@ -57,7 +57,8 @@ def test_success_difference_uses_the_discordant_episodes(tmp_path):
     (row,) = paired_eval.comparisons(table, "success", ["s"], "B", both_succeeded=True)
     assert row.pairs == 7 and row.difference == pytest.approx(6 / 7 - 2 / 7)
     assert row.p_value == pytest.approx(2 / 16)
-    assert "| s | A | B | 7 | 0.857 | 0.286 | +0.571 | 0.125 |" in paired_eval.markdown([row], "success")
+    assert (row.only_first, row.only_second) == (4, 0)
+    assert "| s | A | B | 7 | 0.857 | 0.286 | +0.571 | 4 | 0 | 0.125 |" in paired_eval.markdown([row], "success")
 
 
 def test_bad_input_is_named(tmp_path, capsys):
@@ -120,7 +121,7 @@ def test_shared_episodes_pair_an_evaluation_with_the_first_episodes_of_a_longer_
     assert (row.pairs, row.mean_first, row.mean_second) == (3, 1.0, pytest.approx(1 / 3))
     assert row.p_value == pytest.approx(2 / 4)  # 2 discordant, both one way: 2 x (1/2)^2
     assert paired_eval.main([str(path), "--shared-episodes"]) == 0
-    assert "| s | A | B | 3 | 1.000 | 0.333 | +0.667 | 0.5 |" in capsys.readouterr().out
+    assert "| s | A | B | 3 | 1.000 | 0.333 | +0.667 | 2 | 0 | 0.5 |" in capsys.readouterr().out
     disjoint = write_episodes(tmp_path / "d.csv", [("A", "s", 0, 1, 1.0), ("B", "s", 1, 1, 1.0)])
     with pytest.raises(paired_eval.InputError, match="A against B on s: the two planners share no episode"):
         paired_eval.comparisons(paired_eval.read_episodes([disjoint]), "success", None, None, True, True)
@@ -155,10 +156,28 @@ def test_only_reads_the_named_planners_of_a_file(tmp_path, capsys):
     assert paired_eval.main([str(old), str(new)]) == 2
     assert "'T' on s is in both" in capsys.readouterr().err
     assert paired_eval.main([str(old), str(new), "--only", str(old), "A"]) == 0
-    assert "| s | A | T | 1 | 1.000 | 1.000 | +0.000 | 1 |" in capsys.readouterr().out  # the new T: 1
+    assert "| s | A | T | 1 | 1.000 | 1.000 | +0.000 | 0 | 0 | 1 |" in capsys.readouterr().out  # the new T: 1
     table = paired_eval.read_episodes([old, new], {old: {"A"}})
     assert sorted(table) == [("A", "s"), ("T", "s")] and table["T", "s"][0]["success"] == 1.0
     assert paired_eval.main([str(old), "--only", str(old), "X"]) == 2
     assert "--only: " in (err := capsys.readouterr().err) and "holds no planner 'X' (it holds A, T)" in err
     assert paired_eval.main([str(old), "--only", str(tmp_path / "other.csv"), "A"]) == 2
     assert "is not among the files" in capsys.readouterr().err
+
+
+def test_holm_adjusts_by_hand_and_keeps_the_order(tmp_path, capsys):
+    # sorted 0.01, 0.02, 0.04 (m = 3): 0.03, max(0.03, 0.04) = 0.04, max(0.04, 0.04) = 0.04; a NaN is no test
+    assert paired_eval.holm([0.04, 0.01, math.nan, 0.02]) == pytest.approx([0.04, 0.03, math.nan, 0.04],
+                                                                         nan_ok=True)
+    assert paired_eval.holm([0.5, 0.6]) == pytest.approx([1.0, 1.0])  # capped at 1
+    assert paired_eval.holm([0.3, 0.01]) == pytest.approx([0.3, 0.02])  # the step-down: 0.3 x 1
+    assert paired_eval.holm([0.011, 0.01]) == pytest.approx([0.02, 0.02])  # never below a smaller p's
+    # two scenarios, A alone succeeds in 5 of s1 (p 1/16) and in 1 of s2 (p 1): Holm 2/16 and 1
+    rows = [("A", s, e, 1, 1.0) for s in ("s1", "s2") for e in range(5)]
+    rows += [("B", "s1", e, 0, 1.0) for e in range(5)] + [("B", "s2", e, int(e > 0), 1.0) for e in range(5)]
+    path = write_episodes(tmp_path / "e.csv", rows)
+    assert paired_eval.main([str(path), "--holm"]) == 0
+    out = capsys.readouterr().out
+    assert "| Holm p |" in out.splitlines()[0] and out.splitlines()[1].count("---") == 11
+    assert "| s1 | A | B | 5 | 1.000 | 0.000 | +1.000 | 5 | 0 | 0.0625 | 0.125 |" in out
+    assert "| s2 | A | B | 5 | 1.000 | 0.800 | +0.200 | 1 | 0 | 1 | 1 |" in out

@@ -149,15 +149,20 @@ class Store:
                 misfits.append(f"{name}: {shape} {dtype} in the checkpoint, {want_shape} {want_dtype} wanted")
         return misfits
 
-    def restore_latest_params(self, abstract_params: Any, sharding: Any) -> Any:
-        """Only the `params` entry of the latest checkpoint (what a policy needs), placed with `sharding`.
+    def restore_params(self, abstract_params: Any, sharding: Any, step: int | None = None) -> Any:
+        """Only the `params` entry of checkpoint `step` (None: the latest), what a policy needs, placed
+        with `sharding`.
 
         A partial restore: the rest of the training state (which changes between versions of the code)
         is not read, so evaluation also works on runs saved by older code or on other device counts.
         """
-        step = self.latest_step()
         if step is None:
-            raise CheckpointError(f"no checkpoint in {self.directory}")
+            step = self.latest_step()
+            if step is None:
+                raise CheckpointError(f"no checkpoint in {self.directory}")
+        elif not self.directory.is_dir() or step not in self.manager.all_steps():
+            kept = sorted(self.manager.all_steps()) if self.directory.is_dir() else []
+            raise CheckpointError(f"no checkpoint {step} in {self.directory} (kept: {kept or 'none'})")
         target = {"params": jax.tree_util.tree_map(
             lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding), abstract_params)}
         restore_args = jax.tree_util.tree_map(lambda _: ocp.ArrayRestoreArgs(sharding=sharding), target)
@@ -179,6 +184,16 @@ class Store:
     def close(self) -> None:
         if self._manager is not None:
             self._manager.close()
+
+
+def run_and_update(path: Path, config_file: str, checkpoint_dir: str) -> tuple[Path, int | None] | None:
+    """(run folder, checkpoint update or None for the latest) that `path` names: a run folder (one that
+    holds `config_file`) or one of its checkpoints (`<run>/<checkpoint_dir>/<update>`); None if neither."""
+    if (path / config_file).is_file():
+        return path, None
+    if path.name.isdigit() and path.parent.name == checkpoint_dir and (path.parent.parent / config_file).is_file():
+        return path.parent.parent, int(path.name)
+    return None
 
 
 def leaf_name(path) -> str:

@@ -30,7 +30,8 @@ which every planner compiles once more) with `map_dynamic` pedestrians and start
 `map_goal_distance_min`..`map_goal_distance_max` m apart, named `map_<file stem>` in the results.
 
 Planners: a run folder of `python -m holonav_jax.train` (its latest checkpoint, acting with the mean
-action; `runs/x@S` picks seed S of a `num_seeds` run, default its first seed), `dwa` (ROS DWA
+action; `runs/x/checkpoints/<update>` one of its kept checkpoints, labelled with the update;
+`runs/x@S` picks seed S of a `num_seeds` run, default its first seed), `dwa` (ROS DWA
 semantics, arena-rosnav weights; `dwa_ros` with the ROS defaults),
 `mppi` ("MPPI (MPC)") and `teb` ("TEB-like (JAX)"; `teb_1trial` with one trial per LM iteration, as
 before 2026-12-21). Bad input (an unknown planner or scenario, a folder
@@ -201,6 +202,24 @@ def split_run_seed(name: str) -> tuple[Path, int | None]:
         raise UsageError(f"planners: {name!r}: the part after @ must be a seed number") from None
 
 
+def split_run(name: str) -> tuple[Path, int | None, int | None]:
+    """`runs/x[/checkpoints/<update>][@S]` -> (run folder, checkpoint update or None for the latest, seed
+    or None for the first); UsageError if it names neither a run folder nor one of its checkpoints."""
+    from holonav_jax import checkpoint
+
+    path, seed = split_run_seed(name)
+    found = checkpoint.run_and_update(path, "config.yaml", "checkpoints")
+    if found is None:
+        raise UsageError(f"planners: {name!r} is neither a classic planner ({', '.join(CLASSIC)}) nor a run "
+                         "folder (no config.yaml) nor one of its checkpoints (runs/<name>/checkpoints/<update>)")
+    return (*found, seed)
+
+
+def _kept_checkpoints(run: Path) -> list[int]:
+    folder = run / "checkpoints"
+    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
+
+
 def _seed_index(name: str, cfg) -> int:
     """Position of the requested seed among the run's seeds (`cfg.seed` .. `cfg.seed + num_seeds - 1`)."""
     _, seed = split_run_seed(name)
@@ -211,10 +230,12 @@ def _seed_index(name: str, cfg) -> int:
     return seed - cfg.seed
 
 
-def _run_label(run: Path, cfg, seed_index: int) -> str:
-    """A trained run's name in the tables and figures: its agent, folder name and (of several) seed."""
-    label = run.name if cfg.num_seeds == 1 else f"{run.name}, seed {cfg.seed + seed_index}"
-    return f"agent {cfg.agent} ({label})"
+def _run_label(run: Path, cfg, seed_index: int, update: int | None = None) -> str:
+    """A trained run's name in the tables and figures: its agent, folder name, (of several) seed and (if
+    not the latest) checkpoint update."""
+    parts = [run.name] + ([f"seed {cfg.seed + seed_index}"] if cfg.num_seeds > 1 else [])
+    parts += [f"update {update}"] if update is not None else []
+    return f"agent {cfg.agent} ({', '.join(parts)})"
 
 
 def check_planner(name: str) -> str:
@@ -222,14 +243,14 @@ def check_planner(name: str) -> str:
     cannot be evaluated."""
     if name in CLASSIC:
         return LABELS[name]
-    run, _ = split_run_seed(name)
-    if not (run / "config.yaml").is_file():
-        raise UsageError(f"planners: {name!r} is neither a classic planner ({', '.join(CLASSIC)}) nor a run "
-                         "folder (no config.yaml)")
+    run, update, _ = split_run(name)
     if not (run / "checkpoints").is_dir():
         raise UsageError(f"planners: run folder {name!r} has no checkpoints")
+    if update is not None and update not in _kept_checkpoints(run):
+        raise UsageError(f"planners: {name}: no checkpoint {update} in {run / 'checkpoints'} "
+                         f"(kept: {_kept_checkpoints(run) or 'none'})")
     cfg = run_config(name)
-    return _run_label(run, cfg, _seed_index(name, cfg))
+    return _run_label(run, cfg, _seed_index(name, cfg), update)
 
 
 def run_config(name: str):
@@ -237,7 +258,7 @@ def run_config(name: str):
     malformed file, or a key this version of the code does not know)."""
     from holonav_jax.train_config import TrainConfig
 
-    run, _ = split_run_seed(name)
+    run, _, _ = split_run(name)
     try:
         return cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
     except Exception as err:  # noqa: BLE001 - any parse failure means the same thing here
@@ -261,11 +282,11 @@ def _differences(trained: Any, evaluated: Any, prefix: str) -> list[tuple[str, A
 
 
 def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
-    """The planner `name` (a classic one, `runs/<name>` or `runs/<name>@<seed>`) as a Policy, with
+    """The planner `name` (a classic one, `runs/<name>[/checkpoints/<update>][@<seed>]`) as a Policy, with
     `env_for_agent(agent)` the evaluation's environment for an agent; a classic planner is cached per
-    (name, environment), so its compiled rollout is reused. A run's network is restored from its latest
-    checkpoint. UsageError if the run cannot be read, differs in the settings its policy depends on, or
-    has no loadable checkpoint."""
+    (name, environment), so its compiled rollout is reused. A run's network is restored from the named
+    checkpoint, by default its latest. UsageError if the run cannot be read, differs in the settings its
+    policy depends on, or has no loadable checkpoint (of that update)."""
     import jax
     import jax.numpy as jnp
 
@@ -278,7 +299,7 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
 
     from holonav_jax import checkpoint, networks, trainer
 
-    run, _ = split_run_seed(name)
+    run, update, _ = split_run(name)
     cfg = run_config(name)
     seed_index = _seed_index(name, cfg)
     eval_cfg = env_for_agent(cfg.agent).config
@@ -296,8 +317,8 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
     prog = trainer.make_program(cfg)
     abstract = jax.eval_shape(trainer.make_init(prog), jax.random.split(jax.random.PRNGKey(0), cfg.num_seeds))
     try:
-        params = checkpoint.Store(run / "checkpoints", cfg.keep_checkpoints).restore_latest_params(
-            abstract.params, jax.sharding.SingleDeviceSharding(jax.devices()[0]))
+        params = checkpoint.Store(run / "checkpoints", cfg.keep_checkpoints).restore_params(
+            abstract.params, jax.sharding.SingleDeviceSharding(jax.devices()[0]), update)
     except checkpoint.CheckpointError as err:
         raise UsageError(f"planners: {name}: {err}") from None
     net_params = jax.tree_util.tree_map(lambda x: np.asarray(x)[seed_index], params)
@@ -314,7 +335,7 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
         carry, mean, _, _ = network.apply(ctx, carry, obs, start)
         return networks.to_command(mean, low, high), (carry, jnp.zeros_like(start))
 
-    return Policy(_run_label(run, cfg, seed_index), cfg.agent, lambda env, params: net_params, init, act)
+    return Policy(_run_label(run, cfg, seed_index, update), cfg.agent, lambda env, params: net_params, init, act)
 
 
 # ------------------------------------------------------------------------------------------ episodes

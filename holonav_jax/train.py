@@ -132,11 +132,12 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
 def checkpoint_source(value: str) -> tuple[Path, int | None]:
     """`init_from`'s (run folder, checkpoint update or None for its latest); UsageError if it is neither a
     run folder nor one of its checkpoints."""
+    from holonav_jax import checkpoint  # here: orbax loads slowly, and a bad command line should not wait
+
     path = Path(value)
-    if (path / CONFIG_FILE).is_file():
-        return path, None
-    if path.name.isdigit() and path.parent.name == CHECKPOINT_DIR and (path.parent.parent / CONFIG_FILE).is_file():
-        return path.parent.parent, int(path.name)
+    found = checkpoint.run_and_update(path, CONFIG_FILE, CHECKPOINT_DIR)
+    if found is not None:
+        return found
     raise UsageError(f"init_from: {path} is neither a run folder (with {CONFIG_FILE}) nor one of its checkpoints "
                      f"(runs/<name>/{CHECKPOINT_DIR}/<update>)")
 

@@ -871,6 +871,39 @@ def test_evaluation_loads_one_seeds_policy_from_the_latest_checkpoint(cli_runs, 
     assert not tree_equal(policy.prepare(None, None), _seed(state.params, 0))
 
 
+def test_evaluation_loads_a_named_checkpoint_of_a_run(cli_runs, tmp_path, capsys):
+    """`runs/x/checkpoints/<update>@1`: seed 1's parameters of that kept checkpoint (as a full restore of
+    it has them; not the latest's), labelled with the update; a checkpoint the run did not keep exits 2
+    naming those it kept, before anything runs."""
+    from holonav_jax import checkpoint, evaluate
+    root, steps = cli_runs
+    assert steps["end"]["status"] == 0, steps["end"]["err"][-3000:]
+    run = root / "straight"
+    kept = train.saved_checkpoints(run)
+    older = kept[0]
+    assert len(kept) >= 2 and older < kept[-1] == UPDATES
+    env_for = lambda agent: evaluate.env_for(agent, 64)  # noqa: E731
+    policy = evaluate.load_policy(f"{run}/checkpoints/{older}@1", env_for)
+    assert policy.name == f"agent 1 (straight, seed 1, update {older})"
+    assert evaluate.check_planner(f"{run}/checkpoints/{older}") == f"agent 1 (straight, seed 0, update {older})"
+    cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    prog = trainer.make_program(validate(cfg, jax.device_count()))
+    abstract = jax.eval_shape(trainer.make_init(prog), jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS)))
+    store = checkpoint.Store(run / "checkpoints", cfg.keep_checkpoints)
+    state = store.restore(older, abstract, trainer.state_shardings(prog, abstract))
+    store.close()
+    assert int(np.asarray(state.update)[1]) == older
+    assert tree_equal(policy.prepare(None, None), _seed(state.params, 1))
+    latest = evaluate.load_policy(f"{run}@1", env_for)
+    assert not tree_equal(policy.prepare(None, None), latest.prepare(None, None))
+    missing = f"{run}/checkpoints/{UPDATES + 100}"
+    with pytest.raises(cli.UsageError, match=f"no checkpoint {UPDATES + 100} in ") as refused:
+        evaluate.check_planner(missing)
+    assert f"(kept: {kept})" in str(refused.value)
+    assert evaluate.main([f"planners={missing}", f"out={tmp_path / 'x'}"]) == 2
+    assert "no checkpoint" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
 def test_an_evaluated_agent_drives_as_its_network_says(cli_runs):
     """`evaluate.run_episodes` with a trained run's policy moves the robot as a hand-written replay does:
     the network's mean action mapped onto the action space [0, 1] m/s x [-2, 2] rad/s, the LSTM carry

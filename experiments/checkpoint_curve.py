@@ -1,0 +1,162 @@
+"""A run's evaluation over its training: one metric per checkpoint, from evaluations' `results.csv`.
+
+    python -m holonav_jax.evaluate planners=runs/a1/checkpoints/280,runs/a1/checkpoints/312,... \
+        scenarios=all episodes=150 out=eval_a1_checkpoints
+    python experiments/checkpoint_curve.py eval_a1_checkpoints [more folders] --out a1_checkpoints.png
+
+`evaluate` labels a planner given as `runs/<name>/checkpoints/<update>` "agent K (<name>, update U)"
+(with ", seed S" for a seed of a `num_seeds` run). This script collects those rows: for every run and
+scenario the metric's mean and 95 % interval at each update, printed as a markdown table (one row per
+update, one column per scenario) and drawn as one line per scenario with its interval, one panel per
+run. The x axis is env steps per seed when the run's folder is found under `--runs-dir` (its
+`config.yaml`: `num_envs` x `ppo.rollout_steps` steps per update), the update number otherwise. Rows
+of planners without an update in their label (a run's latest checkpoint, a classic planner) are left
+out. Bad input exits with status 2 and a message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import re
+import sys
+from pathlib import Path
+from typing import NamedTuple
+
+# "agent 1 (a1_s0, update 280)", "agent 1 (a1_s0, seed 1, update 280)": the run (and seed) and update
+LABEL = re.compile(r"^agent (?P<agent>\d+) \((?P<run>.+?)(?:, seed (?P<seed>\d+))?, update (?P<update>\d+)\)$")
+
+
+class Point(NamedTuple):
+    update: int
+    mean: float
+    low: float
+    high: float
+
+
+class InputError(ValueError):
+    """Results that cannot be drawn: raised with a message that names the file or option."""
+
+
+def series_key(label: str) -> tuple[str, int] | None:
+    """(run label without the update, update) of a planner label naming a checkpoint, else None."""
+    match = LABEL.match(label)
+    if match is None:
+        return None
+    run = match["run"] if match["seed"] is None else f"{match['run']}, seed {match['seed']}"
+    return f"agent {match['agent']} ({run})", int(match["update"])
+
+
+def read_series(paths: list[Path], metric: str) -> dict[str, dict[str, list[Point]]]:
+    """{run: {scenario: [Point, ...] by update}} of `metric` over the folders' (or files') results.csv;
+    InputError if a file is missing, holds no checkpoint rows of the metric, or two files hold the same
+    run, scenario and update."""
+    series: dict[str, dict[str, dict[int, Point]]] = {}
+    metrics_seen: set[str] = set()
+    for path in paths:
+        path = path / "results.csv" if path.is_dir() else path
+        if not path.is_file():
+            raise InputError(f"{path}: no such file (pass an evaluation folder or its results.csv)")
+        with path.open() as f:
+            for row in csv.DictReader(f):
+                metrics_seen.add(row["metric"])
+                key = series_key(row["planner"])
+                if key is None or row["metric"] != metric:
+                    continue
+                run, update = key
+                points = series.setdefault(run, {}).setdefault(row["scenario"], {})
+                if update in points:
+                    raise InputError(f"{run}, update {update} on {row['scenario']} is in two files")
+                points[update] = Point(update, float(row["mean"]), float(row["ci_low"]), float(row["ci_high"]))
+    if metric not in metrics_seen:
+        raise InputError(f"--metric: {metric!r} is in none of the files (they have {', '.join(sorted(metrics_seen))})")
+    if not series:
+        raise InputError("no planner labelled with a checkpoint update (evaluate runs/<name>/checkpoints/<update>)")
+    return {run: {s: sorted(p.values()) for s, p in scenarios.items()} for run, scenarios in series.items()}
+
+
+def steps_per_update(run_label: str, runs_dir: Path) -> int | None:
+    """Env steps per seed and update of the run named in `run_label` if its folder is under `runs_dir`."""
+    from holonav_jax import cli
+    from holonav_jax.train_config import TrainConfig
+
+    name = run_label.split("(", 1)[1].rstrip(")").split(", seed ")[0]
+    config = runs_dir / name / "config.yaml"
+    if not config.is_file():
+        return None
+    cfg = cli.from_yaml(TrainConfig, config.read_text())
+    return cfg.num_envs * cfg.ppo.rollout_steps
+
+
+def markdown(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str, int | None]) -> str:
+    """One table per run: a row per update (and its env steps if known), a column per scenario."""
+    out = []
+    for run, scenarios in series.items():
+        names = list(scenarios)
+        updates = sorted({p.update for points in scenarios.values() for p in points})
+        value = {(s, p.update): p.mean for s, points in scenarios.items() for p in points}
+        out.append(f"### {run}: {metric}\n")
+        out.append("| update | env steps | " + " | ".join(names) + " |")
+        out.append("|---" * (len(names) + 2) + "|")
+        for u in updates:
+            env_steps = f"{u * steps[run]:,}" if steps[run] else ""
+            cells = [f"{value[s, u]:.2f}" if (s, u) in value else "" for s in names]
+            out.append(f"| {u} | {env_steps} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
+def plot(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str, int | None], out: Path) -> None:
+    """One panel per run: the metric of each scenario over the checkpoints, its interval shaded."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(series), 1, figsize=(8, 3.6 * len(series)), squeeze=False)
+    for ax, (run, scenarios) in zip(axes[:, 0], series.items()):
+        scale = steps[run] or 1
+        for scenario, points in scenarios.items():
+            x = [p.update * scale for p in points]
+            line, = ax.plot(x, [p.mean for p in points], marker="o", label=scenario)
+            ax.fill_between(x, [p.low for p in points], [p.high for p in points], color=line.get_color(),
+                            alpha=0.15)
+        ax.set_title(run)
+        ax.set_xlabel("env steps per seed" if steps[run] else "update")
+        ax.set_ylabel(metric)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=3)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("folders", nargs="+", type=Path, help="evaluation folders (or their results.csv)")
+    ap.add_argument("--metric", default="success", help="a metric of results.csv (default: success)")
+    ap.add_argument("--runs-dir", type=Path, default=Path("runs"),
+                    help="where the runs' folders are, for env steps on the x axis (default: runs)")
+    ap.add_argument("--run", action="append",
+                    help="only this run's rows, as labelled without the update, e.g. 'agent 1 (a1_s0)' (repeatable)")
+    ap.add_argument("--out", type=Path, help="write the figure here (PNG); without it, only the table")
+    args = ap.parse_args(argv)
+    try:
+        series = read_series(args.folders, args.metric)
+        for run in args.run or []:
+            if run not in series:
+                raise InputError(f"--run: {run!r} has no checkpoint rows (runs: {', '.join(series)})")
+        series = {run: v for run, v in series.items() if not args.run or run in args.run}
+    except InputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    steps = {run: steps_per_update(run, args.runs_dir) for run in series}
+    print(markdown(series, args.metric, steps))
+    if args.out is not None:
+        plot(series, args.metric, steps, args.out)
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -6,12 +6,14 @@
 
 `evaluate` labels a planner given as `runs/<name>/checkpoints/<update>` "agent K (<name>, update U)"
 (with ", seed S" for a seed of a `num_seeds` run). This script collects those rows: for every run and
-scenario the metric's mean and 95 % interval at each update, printed as a markdown table (one row per
-update, one column per scenario) and drawn as one line per scenario with its interval, one panel per
-run. The x axis is env steps per seed when the run's folder is found under `--runs-dir` (its
-`config.yaml`: `num_envs` x `ppo.rollout_steps` steps per update), the update number otherwise. Rows
-of planners without an update in their label (a run's latest checkpoint, a classic planner) are left
-out. Bad input exits with status 2 and a message.
+scenario the metric's mean and 95 % interval at each update, printed as a markdown table of the means
+(one row per update, one column per scenario) and drawn as one line per scenario with its interval
+shaded, one panel per run. The x axis is env steps per seed when the run's folder is found under
+`--runs-dir` (the `env_steps` its `metrics.csv` logged at each update, for that seed), the update
+number otherwise. Rows of planners without an update in their label (a run's latest checkpoint, a
+classic planner) are left out. The folders' `eval_config.yaml` must agree as `merge_eval.py` requires
+(the same scenario name on other maps or goal distances would join one line). Bad input exits with
+status 2 and a message.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from typing import NamedTuple
 
 # "agent 1 (a1_s0, update 280)", "agent 1 (a1_s0, seed 1, update 280)": the run (and seed) and update
 LABEL = re.compile(r"^agent (?P<agent>\d+) \((?P<run>.+?)(?:, seed (?P<seed>\d+))?, update (?P<update>\d+)\)$")
+# ... and a series' label without the update: "agent 1 (a1_s0)", "agent 1 (a1_s0, seed 1)"
+RUN_LABEL = re.compile(r"^agent \d+ \((?P<run>.+?)(?:, seed (?P<seed>\d+))?\)$")
 
 
 class Point(NamedTuple):
@@ -45,6 +49,17 @@ def series_key(label: str) -> tuple[str, int] | None:
         return None
     run = match["run"] if match["seed"] is None else f"{match['run']}, seed {match['seed']}"
     return f"agent {match['agent']} ({run})", int(match["update"])
+
+
+def check_settings(paths: list[Path]) -> None:
+    """InputError if the evaluations' settings make their results incomparable (what merge_eval and
+    paired_eval refuse: another map under the same scenario name, other goal distances, max_steps, ...)."""
+    from holonav_jax import evaluate
+
+    folders = [path if path.is_dir() else path.parent for path in paths]
+    conflict = evaluate.settings_conflict({folder: evaluate.read_settings(folder) for folder in dict.fromkeys(folders)})
+    if conflict:
+        raise InputError(conflict)
 
 
 def read_series(paths: list[Path], metric: str) -> dict[str, dict[str, list[Point]]]:
@@ -75,20 +90,29 @@ def read_series(paths: list[Path], metric: str) -> dict[str, dict[str, list[Poin
     return {run: {s: sorted(p.values()) for s, p in scenarios.items()} for run, scenarios in series.items()}
 
 
-def steps_per_update(run_label: str, runs_dir: Path) -> int | None:
-    """Env steps per seed and update of the run named in `run_label` if its folder is under `runs_dir`."""
-    from holonav_jax import cli
-    from holonav_jax.train_config import TrainConfig
+def env_steps(run_label: str, runs_dir: Path) -> dict[int, int] | None:
+    """{update: env steps per seed} from the `metrics.csv` of the run named in `run_label` (its seed's
+    rows; the first seed's if the label names none), if that folder is under `runs_dir`; else None."""
+    from holonav_jax.run_csv import read_whole_rows
 
-    name = run_label.split("(", 1)[1].rstrip(")").split(", seed ")[0]
-    config = runs_dir / name / "config.yaml"
-    if not config.is_file():
+    match = RUN_LABEL.match(run_label)
+    metrics = runs_dir / match["run"] / "metrics.csv" if match else None
+    if metrics is None or not metrics.is_file():
         return None
-    cfg = cli.from_yaml(TrainConfig, config.read_text())
-    return cfg.num_envs * cfg.ppo.rollout_steps
+    rows = read_whole_rows(metrics).rows
+    seeds = sorted({int(r["seed"]) for r in rows})
+    seed = int(match["seed"]) if match["seed"] is not None else (seeds[0] if seeds else 0)
+    return {int(r["update"]): int(r["env_steps"]) for r in rows if int(r["seed"]) == seed}
 
 
-def markdown(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str, int | None]) -> str:
+def x_values(points: list[Point], steps: dict[int, int] | None) -> list[int]:
+    """Env steps of the points' updates where the run's metrics.csv has them all, else the updates."""
+    if steps and all(p.update in steps for p in points):
+        return [steps[p.update] for p in points]
+    return [p.update for p in points]
+
+
+def markdown(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str, dict[int, int] | None]) -> str:
     """One table per run: a row per update (and its env steps if known), a column per scenario."""
     out = []
     for run, scenarios in series.items():
@@ -99,14 +123,15 @@ def markdown(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict
         out.append("| update | env steps | " + " | ".join(names) + " |")
         out.append("|---" * (len(names) + 2) + "|")
         for u in updates:
-            env_steps = f"{u * steps[run]:,}" if steps[run] else ""
+            env_steps = f"{steps[run][u]:,}" if steps[run] and u in steps[run] else ""
             cells = [f"{value[s, u]:.2f}" if (s, u) in value else "" for s in names]
             out.append(f"| {u} | {env_steps} | " + " | ".join(cells) + " |")
         out.append("")
     return "\n".join(out)
 
 
-def plot(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str, int | None], out: Path) -> None:
+def plot(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str, dict[int, int] | None],
+         out: Path) -> None:
     """One panel per run: the metric of each scenario over the checkpoints, its interval shaded."""
     import matplotlib
     matplotlib.use("Agg")
@@ -114,14 +139,15 @@ def plot(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str
 
     fig, axes = plt.subplots(len(series), 1, figsize=(8, 3.6 * len(series)), squeeze=False)
     for ax, (run, scenarios) in zip(axes[:, 0], series.items()):
-        scale = steps[run] or 1
+        in_steps = False
         for scenario, points in scenarios.items():
-            x = [p.update * scale for p in points]
+            x = x_values(points, steps[run])
+            in_steps = in_steps or x != [p.update for p in points]
             line, = ax.plot(x, [p.mean for p in points], marker="o", label=scenario)
             ax.fill_between(x, [p.low for p in points], [p.high for p in points], color=line.get_color(),
                             alpha=0.15)
         ax.set_title(run)
-        ax.set_xlabel("env steps per seed" if steps[run] else "update")
+        ax.set_xlabel("env steps per seed" if in_steps else "update")
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, ncol=3)
@@ -142,6 +168,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, help="write the figure here (PNG); without it, only the table")
     args = ap.parse_args(argv)
     try:
+        check_settings(args.folders)
         series = read_series(args.folders, args.metric)
         for run in args.run or []:
             if run not in series:
@@ -150,7 +177,7 @@ def main(argv=None) -> int:
     except InputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    steps = {run: steps_per_update(run, args.runs_dir) for run in series}
+    steps = {run: env_steps(run, args.runs_dir) for run in series}
     print(markdown(series, args.metric, steps))
     if args.out is not None:
         plot(series, args.metric, steps, args.out)

@@ -31,10 +31,10 @@ export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 # Without -x: one failure should not hide the others, the device time being minutes per session.
 # The oracles' tolerances are float32's; on an H100 XLA multiplies float32 matrices in TF32 by default
 # (a 10-bit mantissa), so the tests ask for full float32 products. The benchmarks keep the default.
-JAX_DEFAULT_MATMUL_PRECISION=highest timeout 260 python3 -m pytest -q -p no:xdist -o addopts=-ra \
+JAX_DEFAULT_MATMUL_PRECISION=highest timeout 300 python3 -m pytest -q -p no:xdist -o addopts=-ra \
     tests/test_lidar.py tests/test_planner.py tests/test_env.py tests/test_ppo.py tests/test_learning.py \
     2>&1 | tee "$OUT/tests.log"
 
 # The timeouts sum to 540 s, under the device's 600 s per command; what a cut step wrote stays in $OUT.
-timeout 200 python3 experiments/bench_train.py preset=gpu --chunks 3 2>&1 | tee "$OUT/bench_gpu.md"
-timeout 80 python3 experiments/bench_train.py --chunks 3 2>&1 | tee "$OUT/bench_cpu.md"
+timeout 180 python3 experiments/bench_train.py preset=gpu --chunks 3 2>&1 | tee "$OUT/bench_gpu.md"
+timeout 60 python3 experiments/bench_train.py --chunks 3 2>&1 | tee "$OUT/bench_cpu.md"

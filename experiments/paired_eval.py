@@ -25,10 +25,11 @@ Episode `e` of a scenario is the same whatever `episodes` an evaluation ran (its
 seed folded with `e`), so an evaluation of 30 episodes shares its episodes with the first 30 of one of
 150: `--shared-episodes` pairs on the episodes both planners ran (otherwise different episode sets are
 an error). `--pooled` adds, for each pair of planners, one row over the episodes of every scenario
-compared (one McNemar test or one paired t test on all of them). `--holm` adds Holm-adjusted p-values
-over every row printed, for reading many comparisons at once. `--only FILE NAME` (repeatable) reads
-only the named planners from that file (the others' rows are left out), e.g. an older evaluation of
-a planner that another file also holds.
+compared, where they share two or more (one McNemar test or one paired t test on all of them).
+`--holm` adds Holm-adjusted p-values, for reading many comparisons at once: over the per-scenario rows,
+and separately over the pooled rows. `--only FILE NAME` (repeatable) reads only the named planners from
+that file (the others' rows are left out), e.g. an older evaluation of a planner that another file also
+holds.
 
 Prints one markdown table. A p-value is per comparison: with many comparisons, expect some small ones
 by chance.
@@ -90,7 +91,10 @@ def read_episodes(paths: list[Path], only: dict[Path, set[str]] | None = None,
     `only`: {file: planners}: from a file named there only those planners are read (InputError for a
     file that is not among `paths` or a planner the file does not hold); the other files are read whole.
     """
-    only = {path.resolve(): names for path, names in (only or {}).items()}
+    resolved: dict[Path, set[str]] = {}
+    for path, names in (only or {}).items():
+        resolved.setdefault(path.resolve(), set()).update(names)
+    only = resolved
     for path in only:
         if path not in {p.resolve() for p in paths}:
             raise InputError(f"--only: {path} is not among the files")
@@ -106,9 +110,10 @@ def read_episodes(paths: list[Path], only: dict[Path, set[str]] | None = None,
                 if path.resolve() in only and row["planner"] not in only[path.resolve()]:
                     continue
                 key = (row["planner"], row["scenario"])
-                if key in origin and origin[key] != path:
+                if key in origin and origin[key].resolve() != path.resolve():
                     raise InputError(f"planner {key[0]!r} on {key[1]} is in both {origin[key]} and {path}: "
-                                     "pass evaluations of one seed set, or rename the runs")
+                                     "pass evaluations of one seed set, rename the runs, or keep one with "
+                                     "--only FILE NAME")
                 origin[key] = path
                 values = {k: float(v) for k, v in row.items() if k not in ("planner", "scenario", "episode", "map")}
                 table.setdefault(key, {})[int(row["episode"])] = values
@@ -170,13 +175,14 @@ def compare(first: dict, second: dict, metric: str, both_succeeded: bool, shared
     return n, float(a.mean()), float(b.mean()), mean, mean - half, mean + half, p
 
 
-POOLED = "all {} scenarios"  # the scenario column of a --pooled row
+POOLED = "pooled over {} scenarios"  # the scenario column of a --pooled row
 
 
 def comparisons(table, metric: str, scenarios: list[str] | None, reference: str | None,
                 both_succeeded: bool, shared_episodes: bool = False, pooled: bool = False) -> list[Comparison]:
     """Every pair of planners (or each against `reference`) on each scenario they share; with `pooled`,
-    after them one row per pair over the episodes of all those scenarios together."""
+    after them one row per pair over the episodes of all those scenarios together (where they share two
+    or more)."""
     planners = sorted({p for p, _ in table})
     all_scenarios = sorted({s for _, s in table})
     for s in scenarios or []:
@@ -206,7 +212,7 @@ def comparisons(table, metric: str, scenarios: list[str] | None, reference: str 
             shared[first, second].append(scenario)
     if pooled:
         for (first, second), names in shared.items():
-            if not names:
+            if len(names) < 2:  # one scenario: its own row already
                 continue
             episodes = [{(s, e): v for s in names for e, v in table[planner, s].items()} for planner in (first, second)]
             out.append(Comparison(first, second, POOLED.format(len(names)),
@@ -225,6 +231,19 @@ def holm(p_values: list[float]) -> list[float]:
         running = max(running, min(1.0, (len(tested) - rank) * p))
         out[i] = running
     return out
+
+
+def holm_by_kind(rows: list[Comparison]) -> list[float]:
+    """Holm-adjusted p-values of `rows`, in their order, adjusted within each kind of row: the
+    per-scenario rows together, the pooled rows together (a pooled row restates its scenarios' episodes,
+    so the two kinds are two readings of the same data, not one family)."""
+    pooled = [r.scenario.startswith(POOLED.split("{")[0]) for r in rows]
+    adjusted = [math.nan] * len(rows)
+    for kind in (False, True):
+        index = [i for i, is_pooled in enumerate(pooled) if is_pooled == kind]
+        for i, p in zip(index, holm([rows[i].p_value for i in index])):
+            adjusted[i] = p
+    return adjusted
 
 
 def markdown(rows: list[Comparison], metric: str, adjusted: list[float] | None = None) -> str:
@@ -262,7 +281,8 @@ def main(argv=None) -> int:
     ap.add_argument("--pooled", action="store_true",
                     help="add one row per pair of planners over all the scenarios compared")
     ap.add_argument("--holm", action="store_true",
-                    help="add Holm-adjusted p-values over every row of the table (many comparisons at once)")
+                    help="add Holm-adjusted p-values (many comparisons at once): over the per-scenario rows, "
+                         "and separately over the pooled rows")
     ap.add_argument("--only", nargs=2, action="append", metavar=("FILE", "NAME"), default=[],
                     help="from FILE (one of the files) read only planner NAME (repeatable)")
     args = ap.parse_args(argv)
@@ -280,7 +300,7 @@ def main(argv=None) -> int:
     if unchecked:
         print(f"note: {', '.join(map(str, unchecked))}: no eval_config.yaml beside it (evaluated before "
               "2026-12-17), its settings are not checked", file=sys.stderr)
-    print(markdown(rows, args.metric, holm([r.p_value for r in rows]) if args.holm else None))
+    print(markdown(rows, args.metric, holm_by_kind(rows) if args.holm else None))
     return 0
 
 

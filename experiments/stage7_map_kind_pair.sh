@@ -65,12 +65,11 @@ python -m holonav_jax.evaluate planners="$default_run,$mixed_run" scenarios=all 
   out="$eval_scenarios"
 python -m holonav_jax.evaluate planners="$default_run,$mixed_run" scenarios="map:$office" \
   map_goal_distance_min=8 map_goal_distance_max=20 episodes="$episodes" out="$eval_office"
-if cut -d, -f5 "$default_run/stage_history.csv" "$mixed_run/stage_history.csv" | grep -qx 7; then
-  python experiments/compare_runs.py "$default_run" "$mixed_run" --stage 7
-else  # the map kind of stage 7 never applied: the two runs trained alike
-  echo "== neither run reached stage 7 within $steps steps: they are not a pair (the same training twice)"
+# exit 2 when no metrics row of either run is in stage 7: then stage 7's map kind never applied
+python experiments/compare_runs.py "$default_run" "$mixed_run" --stage 7 || {
+  echo "== no update of either run in stage 7 within $steps steps: not a pair (the same training twice?)"
   python experiments/compare_runs.py "$default_run" "$mixed_run"
-fi
+}
 python experiments/paired_eval.py "$eval_scenarios/episodes.csv" --metric success --pooled
 python experiments/paired_eval.py "$eval_office/episodes.csv" --metric success
 python experiments/per_map.py "$eval_office"

@@ -186,16 +186,6 @@ class Store:
             self._manager.close()
 
 
-def run_and_update(path: Path, config_file: str, checkpoint_dir: str) -> tuple[Path, int | None] | None:
-    """(run folder, checkpoint update or None for the latest) that `path` names: a run folder (one that
-    holds `config_file`) or one of its checkpoints (`<run>/<checkpoint_dir>/<update>`); None if neither."""
-    if (path / config_file).is_file():
-        return path, None
-    if path.name.isdigit() and path.parent.name == checkpoint_dir and (path.parent.parent / config_file).is_file():
-        return path.parent.parent, int(path.name)
-    return None
-
-
 def leaf_name(path) -> str:
     """A pytree key path as orbax names the leaf in its metadata: the keys joined by dots."""
     parts = []

@@ -55,7 +55,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from holonav_jax import cli
+from holonav_jax import cli, run_folder
 from holonav_jax import scenarios as scenarios_lib
 from holonav_jax.cli import UsageError
 from holonav_jax.config import EnvConfig, LaserConfig, PlanConfig, RobotConfig, check_finite
@@ -140,6 +140,8 @@ def policy_setting_keys() -> tuple[str, ...]:
 # (`env.robot.radius`, ...); folders written before they were recorded (2026-12-21) ran on the defaults.
 COMPARABLE_SETTINGS = ("max_steps", "max_collisions", "clearance_reach", "map_dynamic", "map_goal_distance_min",
                        "map_goal_distance_max", "straight_turn_rad", *policy_setting_keys())
+# ... of which these shape only the episodes of ROS map scenarios: compared between evaluations that ran one
+MAP_SCENARIO_SETTINGS = ("map_dynamic", "map_goal_distance_min", "map_goal_distance_max")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,19 +207,12 @@ def split_run_seed(name: str) -> tuple[Path, int | None]:
 def split_run(name: str) -> tuple[Path, int | None, int | None]:
     """`runs/x[/checkpoints/<update>][@S]` -> (run folder, checkpoint update or None for the latest, seed
     or None for the first); UsageError if it names neither a run folder nor one of its checkpoints."""
-    from holonav_jax import checkpoint
-
     path, seed = split_run_seed(name)
-    found = checkpoint.run_and_update(path, "config.yaml", "checkpoints")
+    found = run_folder.locate(path)
     if found is None:
         raise UsageError(f"planners: {name!r} is neither a classic planner ({', '.join(CLASSIC)}) nor a run "
                          "folder (no config.yaml) nor one of its checkpoints (runs/<name>/checkpoints/<update>)")
     return (*found, seed)
-
-
-def _kept_checkpoints(run: Path) -> list[int]:
-    folder = run / "checkpoints"
-    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
 
 
 def _seed_index(name: str, cfg) -> int:
@@ -233,7 +228,7 @@ def _seed_index(name: str, cfg) -> int:
 def _run_label(run: Path, cfg, seed_index: int, update: int | None = None) -> str:
     """A trained run's name in the tables and figures: its agent, folder name, (of several) seed and (if
     not the latest) checkpoint update."""
-    parts = [run.name] + ([f"seed {cfg.seed + seed_index}"] if cfg.num_seeds > 1 else [])
+    parts = [run.absolute().name] + ([f"seed {cfg.seed + seed_index}"] if cfg.num_seeds > 1 else [])
     parts += [f"update {update}"] if update is not None else []
     return f"agent {cfg.agent} ({', '.join(parts)})"
 
@@ -246,9 +241,9 @@ def check_planner(name: str) -> str:
     run, update, _ = split_run(name)
     if not (run / "checkpoints").is_dir():
         raise UsageError(f"planners: run folder {name!r} has no checkpoints")
-    if update is not None and update not in _kept_checkpoints(run):
+    if update is not None and update not in run_folder.saved_checkpoints(run):
         raise UsageError(f"planners: {name}: no checkpoint {update} in {run / 'checkpoints'} "
-                         f"(kept: {_kept_checkpoints(run) or 'none'})")
+                         f"(kept: {run_folder.saved_checkpoints(run) or 'none'})")
     cfg = run_config(name)
     return _run_label(run, cfg, _seed_index(name, cfg), update)
 
@@ -535,13 +530,22 @@ def read_settings(folder: Path) -> dict | None:
             **_flatten(env, "env."), **recorded}
 
 
+def _ran_a_map(settings: dict) -> bool:
+    """Whether an evaluation's settings include a ROS map scenario (its map hashes, or a `map:` entry in
+    the scenarios of a folder written before the hashes were kept)."""
+    return bool(settings.get(MAP_HASHES)) or "map:" in str(settings.get("scenarios", ""))
+
+
 def settings_conflict(settings: dict) -> str | None:
     """Why evaluations with these settings ({source: read_settings(...) or None}) may not be merged or
-    paired, or None if they may: a COMPARABLE_SETTINGS value that differs, or a map scenario they share
-    that ran on different map files. Sources without settings (None) are not checked."""
+    paired, or None if they may: a COMPARABLE_SETTINGS value that differs (the MAP_SCENARIO_SETTINGS only
+    between evaluations that ran a ROS map scenario), or a map scenario they share that ran on different
+    map files. Sources without settings (None) are not checked."""
     checked = {source: s for source, s in settings.items() if s is not None}
+    with_maps = {source: s for source, s in checked.items() if _ran_a_map(s)}
     for key in COMPARABLE_SETTINGS:
-        values = {source: s.get(key) for source, s in checked.items()}
+        among = with_maps if key in MAP_SCENARIO_SETTINGS else checked
+        values = {source: s.get(key) for source, s in among.items()}
         if len(set(values.values())) > 1:
             return (f"{key} differs between the evaluations ({', '.join(f'{f}: {v}' for f, v in values.items())}): "
                     "their episodes or metrics are not comparable")

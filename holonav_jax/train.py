@@ -39,10 +39,11 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from holonav_jax import cli
+from holonav_jax import cli, run_folder
 from holonav_jax.cli import UsageError
 from holonav_jax.rewards import TERMS
 from holonav_jax.run_csv import read_whole_rows
+from holonav_jax.run_folder import CHECKPOINT_DIR, CONFIG_FILE, saved_checkpoints
 from holonav_jax.train_config import PRESETS, TrainConfig, validate
 
 RESUME_KEYS = ("total_steps", "progress", "resume")
@@ -57,9 +58,8 @@ INIT_FROM_ANNEALED_KEYS = ("ppo.epochs", "ppo.num_minibatches")
 # Settings that are not part of what a run computes: left out of the "changed settings" a start reports.
 NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "progress", "total_steps", "checkpoint_every",
                      "keep_checkpoints")
-CONFIG_FILE, METRICS_FILE, STAGES_FILE = "config.yaml", "metrics.csv", "stage_history.csv"
+METRICS_FILE, STAGES_FILE = "metrics.csv", "stage_history.csv"
 LOCK_FILE = ".lock"  # held (flock) by the process training into the folder
-CHECKPOINT_DIR = "checkpoints"
 
 METRIC_COLUMNS = (
     ["seed", "update", "env_steps", "stage", "episodes", "success_rate", "collision_rate", "timeout_rate",
@@ -132,10 +132,8 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
 def checkpoint_source(value: str) -> tuple[Path, int | None]:
     """`init_from`'s (run folder, checkpoint update or None for its latest); UsageError if it is neither a
     run folder nor one of its checkpoints."""
-    from holonav_jax import checkpoint  # here: orbax loads slowly, and a bad command line should not wait
-
     path = Path(value)
-    found = checkpoint.run_and_update(path, CONFIG_FILE, CHECKPOINT_DIR)
+    found = run_folder.locate(path)
     if found is not None:
         return found
     raise UsageError(f"init_from: {path} is neither a run folder (with {CONFIG_FILE}) nor one of its checkpoints "
@@ -384,13 +382,6 @@ def hold_run_folder(run_dir: Path):
         except OSError:
             pass  # no locking on this file system
         yield
-
-
-def saved_checkpoints(run_dir: Path) -> list[int]:
-    """The updates of the complete checkpoints in a run folder, oldest first (orbax writes a checkpoint
-    under a temporary name and renames it to its step when complete)."""
-    folder = run_dir / CHECKPOINT_DIR
-    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
 
 
 def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, held: contextlib.ExitStack) -> int:

@@ -6,8 +6,6 @@ import csv
 import pytest
 
 from experiments import checkpoint_curve
-from holonav_jax import cli
-from holonav_jax.train_config import TrainConfig
 
 COLUMNS = ["planner", "scenario", "metric", "mean", "ci_low", "ci_high", "episodes"]
 
@@ -47,15 +45,22 @@ def test_series_sorted_by_update_with_env_steps_from_the_runs_config(tmp_path, c
     assert series["agent 1 (r)"]["map_office"] == [checkpoint_curve.Point(8, 0.1, 0.05, 0.2)]
     runs = tmp_path / "runs"
     (runs / "r").mkdir(parents=True)
-    (runs / "r" / "config.yaml").write_text(cli.to_yaml(TrainConfig(num_envs=64)))
-    assert checkpoint_curve.steps_per_update("agent 1 (r, seed 1)", runs) == 64 * TrainConfig().ppo.rollout_steps
-    assert checkpoint_curve.steps_per_update("agent 1 (other)", runs) is None
+    # env steps as the run logged them (here 1,000 per update for seed 0, 1,500 for seed 1)
+    metrics = ["seed,update,env_steps"] + [f"{seed},{u},{u * (1000 + 500 * seed)}" for u in range(1, 9)
+                                           for seed in (0, 1)]
+    (runs / "r" / "metrics.csv").write_text("\n".join(metrics) + "\n")
+    assert checkpoint_curve.env_steps("agent 1 (r, seed 1)", runs)[4] == 6000
+    assert checkpoint_curve.env_steps("agent 1 (r)", runs)[8] == 8000  # the first seed's rows
+    assert checkpoint_curve.env_steps("agent 1 (other)", runs) is None
+    (runs / "r(2)").mkdir()  # a closing parenthesis in the folder's name
+    (runs / "r(2)" / "metrics.csv").write_text("seed,update,env_steps\n0,3,30\n")
+    assert checkpoint_curve.env_steps("agent 1 (r(2))", runs) == {3: 30}
+    assert checkpoint_curve.series_key("agent 1 (r(2), update 3)") == ("agent 1 (r(2))", 3)
     figure = tmp_path / "fig" / "curve.png"
     assert checkpoint_curve.main([str(folder), str(office), "--runs-dir", str(runs), "--run", "agent 1 (r)",
                                   "--out", str(figure)]) == 0
     out = capsys.readouterr().out
-    steps = 8 * 64 * TrainConfig().ppo.rollout_steps
-    assert "| update | env steps | obs5 | map_office |" in out and f"| 8 | {steps:,} | 0.90 | 0.10 |" in out
+    assert "| update | env steps | obs5 | map_office |" in out and "| 8 | 8,000 | 0.90 | 0.10 |" in out
     assert "| 4 | " in out and "seed 1" not in out  # --run keeps that run only
     assert figure.stat().st_size > 0
 
@@ -74,3 +79,20 @@ def test_bad_input_exits_2_naming_it(tmp_path, capsys):
     copy = write_results(tmp_path / "copy", ROWS[:1])
     with pytest.raises(checkpoint_curve.InputError, match="update 8 on obs5 is in two files"):
         checkpoint_curve.read_series([folder, copy], "success")
+
+
+def test_evaluations_of_other_settings_are_not_joined(tmp_path, capsys):
+    """The same scenario name with other goal distances (an office floor evaluated at 4-8 m and at
+    8-20 m) would join one line: refused as merge_eval refuses it."""
+    from holonav_jax import evaluate
+
+    near = write_results(tmp_path / "near", ROWS[:1])
+    far = write_results(tmp_path / "far", ROWS[1:2])
+    settings = {"max_steps": 600, "map_goal_distance_min": 8.0, "map_goal_distance_max": 20.0,
+                "scenarios": "map:maps/office.yaml"}
+    evaluate.write_settings(far, settings)
+    evaluate.write_settings(near, {**settings, "map_goal_distance_min": 4.0, "map_goal_distance_max": 8.0})
+    assert checkpoint_curve.main([str(near), str(far)]) == 2
+    assert "map_goal_distance" in capsys.readouterr().err
+    evaluate.write_settings(near, settings)
+    assert checkpoint_curve.main([str(near), str(far)]) == 0

@@ -128,7 +128,8 @@ def test_shared_episodes_pair_an_evaluation_with_the_first_episodes_of_a_longer_
 
 
 def test_pooled_row_tests_the_episodes_of_every_scenario_together(tmp_path):
-    # s1: A alone succeeds in 3 episodes; s2: A alone in 2, B alone in 1. Pooled: 5 against 1 of 10 pairs
+    # s1: A alone succeeds in 3 episodes; s2: A alone in 2, B alone in 1. Pooled: 5 against 1 of the 12
+    # episodes (with episode 9 of each, where both succeed)
     a = {"s1": [1, 1, 1, 0], "s2": [1, 1, 0, 1, 1, 0]}
     b = {"s1": [0, 0, 0, 0], "s2": [0, 0, 1, 1, 1, 0]}
     rows = [(p, s, e, v, 10.0 + e) for p, runs in (("A", a), ("B", b)) for s, vs in runs.items()
@@ -137,7 +138,7 @@ def test_pooled_row_tests_the_episodes_of_every_scenario_together(tmp_path):
     rows += [("A", "s2", 9, 1, 6.0), ("B", "s2", 9, 1, 6.5)]
     table = paired_eval.read_episodes([write_episodes(tmp_path / "e.csv", rows)])
     *per_scenario, pooled = paired_eval.comparisons(table, "success", None, "B", True, pooled=True)
-    assert [r.scenario for r in per_scenario] == ["s1", "s2"] and pooled.scenario == "all 2 scenarios"
+    assert [r.scenario for r in per_scenario] == ["s1", "s2"] and pooled.scenario == "pooled over 2 scenarios"
     assert pooled.pairs == 12 and pooled.mean_first == pytest.approx(9 / 12)
     assert pooled.mean_second == pytest.approx(5 / 12)
     assert pooled.p_value == pytest.approx(2 * (1 + 6) / 64)  # Binomial(6, 1/2): P(X <= 1), doubled
@@ -181,3 +182,55 @@ def test_holm_adjusts_by_hand_and_keeps_the_order(tmp_path, capsys):
     assert "| Holm p |" in out.splitlines()[0] and out.splitlines()[1].count("---") == 11
     assert "| s1 | A | B | 5 | 1.000 | 0.000 | +1.000 | 5 | 0 | 0.0625 | 0.125 |" in out
     assert "| s2 | A | B | 5 | 1.000 | 0.800 | +0.200 | 1 | 0 | 1 | 1 |" in out
+
+
+def test_pooled_with_shared_episodes_and_holm_by_kind_of_row(tmp_path, capsys):
+    """--pooled --shared-episodes pools the shared episodes only; a pair sharing one scenario gets no
+    pooled row; --holm adjusts the per-scenario rows and the pooled rows as two families."""
+    # A ran episodes 0-5 of s1 and s2, B only 0-3: pooled over the 8 shared (A alone succeeds in 4)
+    rows = [("A", s, e, 1, 1.0) for s in ("s1", "s2") for e in range(6)]
+    rows += [("B", s, e, int(e >= 2), 1.0) for s in ("s1", "s2") for e in range(4)]
+    rows += [("C", "s1", e, 0, 1.0) for e in range(6)]  # C ran s1 only
+    path = write_episodes(tmp_path / "e.csv", rows)
+    table = paired_eval.read_episodes([path])
+    got = paired_eval.comparisons(table, "success", None, "A", True, shared_episodes=True, pooled=True)
+    pooled = [r for r in got if r.scenario.startswith("pooled")]
+    assert [(r.first, r.pairs, r.only_first, r.only_second) for r in pooled] == [("B", 8, 0, 4)]
+    assert pooled[0].p_value == pytest.approx(2 / 16)
+    adjusted = paired_eval.holm_by_kind(got)
+    per_scenario = [r.p_value for r in got if not r.scenario.startswith("pooled")]
+    assert adjusted[-1] == pytest.approx(2 / 16)  # alone in its family: unchanged
+    assert adjusted[:-1] == pytest.approx(paired_eval.holm(per_scenario))
+    assert paired_eval.main([str(path), "--reference", "A", "--shared-episodes", "--pooled", "--holm"]) == 0
+    assert "| pooled over 2 scenarios | B | A | 8 |" in capsys.readouterr().out
+
+
+def test_only_merges_two_spellings_of_one_file(tmp_path):
+    path = write_episodes(tmp_path / "e.csv", [("A", "s", 0, 1, 1.0), ("B", "s", 0, 1, 2.0), ("C", "s", 0, 0, 1.0)])
+    other_spelling = tmp_path / "sub" / ".." / "e.csv"
+    (tmp_path / "sub").mkdir()
+    table = paired_eval.read_episodes([path], {path: {"A"}, other_spelling: {"B"}})
+    assert sorted(p for p, _ in table) == ["A", "B"]
+
+
+def test_map_settings_matter_only_between_evaluations_that_ran_a_map(tmp_path, capsys):
+    """The goal distances and pedestrians of a ROS map scenario do not shape the built-in scenarios'
+    episodes: a built-in evaluation pairs with a map one whatever they were; two map evaluations must agree."""
+    from holonav_jax import evaluate
+
+    base = {"max_steps": 600, "max_collisions": 0, "map_goal_distance_min": 3.0, "scenarios": "all"}
+    office = {**base, "map_goal_distance_min": 8.0, "scenarios": "map:maps/office.yaml",
+              evaluate.MAP_HASHES: {"map_office": "1f"}}
+    files = []
+    for name, settings, scenario in (("builtin", base, "obs5"), ("office", office, "map_office"),
+                                     ("office_near", {**office, "map_goal_distance_min": 4.0}, "map_office")):
+        (tmp_path / name).mkdir()
+        files.append(write_episodes(tmp_path / name / "episodes.csv", [(name, scenario, 0, 1, 1.0)]))
+        evaluate.write_settings(tmp_path / name, settings)
+    assert paired_eval.check_settings(files[:2]) == []
+    with pytest.raises(paired_eval.InputError, match="map_goal_distance_min differs"):
+        paired_eval.check_settings(files)
+    old_office = {k: v for k, v in office.items() if k != evaluate.MAP_HASHES}  # before the hashes were kept
+    evaluate.write_settings(tmp_path / "office", old_office)
+    with pytest.raises(paired_eval.InputError, match="map_goal_distance_min differs"):
+        paired_eval.check_settings(files[1:])

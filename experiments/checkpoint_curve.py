@@ -8,18 +8,22 @@
 (with ", seed S" for a seed of a `num_seeds` run). This script collects those rows: for every run and
 scenario the metric's mean and 95 % interval at each update, printed as a markdown table of the means
 (one row per update, one column per scenario) and drawn as one line per scenario with its interval
-shaded, one panel per run. The x axis is env steps per seed when the run's folder is found under
-`--runs-dir` (the `env_steps` its `metrics.csv` logged at each update, for that seed), the update
-number otherwise. Rows of planners without an update in their label (a run's latest checkpoint, a
-classic planner) are left out. The folders' `eval_config.yaml` must agree as `merge_eval.py` requires
-(the same scenario name on other maps or goal distances would join one line). Bad input exits with
-status 2 and a message.
+shaded, one panel per run (`--by scenario`: one panel per scenario, a line per run, to set runs side
+by side). `--summary` adds, per run and scenario, the mean, standard deviation and range of the metric
+over the checkpoints (`--after U`: those after update U only, e.g. leaving out a checkpoint that
+several runs started from): how far one checkpoint's figure is from the run's level. The x axis is env
+steps per seed when the run's folder is found under `--runs-dir` (the `env_steps` its `metrics.csv`
+logged at each update, for that seed), the update number otherwise. Rows of planners without an update
+in their label (a run's latest checkpoint, a classic planner) are left out. The folders'
+`eval_config.yaml` must agree as `merge_eval.py` requires (the same scenario name on other maps or goal
+distances would join one line). Bad input exits with status 2 and a message.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import math
 import re
 import sys
 from pathlib import Path
@@ -130,27 +134,83 @@ def markdown(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict
     return "\n".join(out)
 
 
+class Spread(NamedTuple):
+    """The metric over a run's checkpoints: how many, their mean, sample standard deviation (nan for one
+    checkpoint), lowest and highest checkpoint."""
+    checkpoints: int
+    mean: float
+    sd: float
+    low: float
+    high: float
+
+
+def spread(points: list[Point]) -> Spread:
+    """The `Spread` of the points' means (each checkpoint counts once, whatever its episodes)."""
+    values = [p.mean for p in points]
+    mean = sum(values) / len(values)
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (len(values) - 1)) if len(values) > 1 else math.nan
+    return Spread(len(values), mean, sd, min(values), max(values))
+
+
+def after_update(series: dict[str, dict[str, list[Point]]], update: int) -> dict[str, dict[str, list[Point]]]:
+    """The series with only the checkpoints after `update`; InputError if that leaves a run none."""
+    kept = {run: {s: [p for p in points if p.update > update] for s, points in scenarios.items()}
+            for run, scenarios in series.items()}
+    kept = {run: {s: points for s, points in scenarios.items() if points} for run, scenarios in kept.items()}
+    empty = [run for run, scenarios in kept.items() if not scenarios]
+    if empty:
+        raise InputError(f"--after: {', '.join(empty)} has no checkpoint after update {update}")
+    return kept
+
+
+def summary_markdown(series: dict[str, dict[str, list[Point]]], metric: str) -> str:
+    """A row per run and scenario: the metric's `Spread` over the run's checkpoints."""
+    out = [f"### {metric} over the checkpoints\n",
+           "| run | scenario | checkpoints | updates | mean | sd | lowest | highest |", "|---" * 8 + "|"]
+    for run, scenarios in series.items():
+        for scenario, points in scenarios.items():
+            s = spread(points)
+            sd = "" if math.isnan(s.sd) else f"{s.sd:.2f}"
+            out.append(f"| {run} | {scenario} | {s.checkpoints} | {points[0].update}-{points[-1].update} | "
+                       f"{s.mean:.2f} | {sd} | {s.low:.2f} | {s.high:.2f} |")
+    return "\n".join(out) + "\n"
+
+
+def panels(series: dict[str, dict[str, list[Point]]], by: str) -> dict[str, dict[str, tuple[str, list[Point]]]]:
+    """{panel title: {line label: (run, points)}}: a panel per run with a line per scenario (`by="run"`)
+    or a panel per scenario with a line per run (`by="scenario"`)."""
+    if by == "run":
+        return {run: {s: (run, points) for s, points in scenarios.items()} for run, scenarios in series.items()}
+    out: dict[str, dict[str, tuple[str, list[Point]]]] = {}
+    for run, scenarios in series.items():
+        for scenario, points in scenarios.items():
+            out.setdefault(scenario, {})[run] = (run, points)
+    return out
+
+
 def plot(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str, dict[int, int] | None],
-         out: Path) -> None:
-    """One panel per run: the metric of each scenario over the checkpoints, its interval shaded."""
+         out: Path, by: str = "run") -> None:
+    """One panel per run (each scenario a line) or per scenario (each run a line, `by="scenario"`): the
+    metric over the checkpoints, its interval shaded."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(series), 1, figsize=(8, 3.6 * len(series)), squeeze=False)
-    for ax, (run, scenarios) in zip(axes[:, 0], series.items()):
+    grouped = panels(series, by)
+    fig, axes = plt.subplots(len(grouped), 1, figsize=(8, 3.6 * len(grouped)), squeeze=False)
+    for ax, (title, lines) in zip(axes[:, 0], grouped.items()):
         in_steps = False
-        for scenario, points in scenarios.items():
+        for label, (run, points) in lines.items():
             x = x_values(points, steps[run])
             in_steps = in_steps or x != [p.update for p in points]
-            line, = ax.plot(x, [p.mean for p in points], marker="o", label=scenario)
+            line, = ax.plot(x, [p.mean for p in points], marker="o", label=label)
             ax.fill_between(x, [p.low for p in points], [p.high for p in points], color=line.get_color(),
                             alpha=0.15)
-        ax.set_title(run)
+        ax.set_title(title)
         ax.set_xlabel("env steps per seed" if in_steps else "update")
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, ncol=3)
+        ax.legend(fontsize=8, ncol=3 if by == "run" else 1)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
@@ -165,6 +225,12 @@ def main(argv=None) -> int:
                     help="where the runs' folders are, for env steps on the x axis (default: runs)")
     ap.add_argument("--run", action="append",
                     help="only this run's rows, as labelled without the update, e.g. 'agent 1 (a1_s0)' (repeatable)")
+    ap.add_argument("--by", choices=("run", "scenario"), default="run",
+                    help="one panel per run, a line per scenario (default), or per scenario, a line per run")
+    ap.add_argument("--summary", action="store_true",
+                    help="also print each run's mean, sd and range of the metric over its checkpoints")
+    ap.add_argument("--after", type=int, metavar="UPDATE",
+                    help="only the checkpoints after this update (e.g. leave out the one the runs started from)")
     ap.add_argument("--out", type=Path, help="write the figure here (PNG); without it, only the table")
     args = ap.parse_args(argv)
     try:
@@ -174,13 +240,17 @@ def main(argv=None) -> int:
             if run not in series:
                 raise InputError(f"--run: {run!r} has no checkpoint rows (runs: {', '.join(series)})")
         series = {run: v for run, v in series.items() if not args.run or run in args.run}
+        if args.after is not None:
+            series = after_update(series, args.after)
     except InputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     steps = {run: env_steps(run, args.runs_dir) for run in series}
     print(markdown(series, args.metric, steps))
+    if args.summary:
+        print(summary_markdown(series, args.metric))
     if args.out is not None:
-        plot(series, args.metric, steps, args.out)
+        plot(series, args.metric, steps, args.out, by=args.by)
         print(f"wrote {args.out}")
     return 0
 

@@ -1,19 +1,26 @@
 #!/usr/bin/env bash
 # One paired comparison of the last stage's map kind (README, "The last stage's maps and the office
 # floor"): a trained run's latest checkpoint goes on to TOTAL_STEPS twice, once with the default stage
-# table (outdoor stage 7, a resumed copy of the run) and once with stage 7 on mixed maps (init_from), the
-# two trainings side by side; then both are evaluated on the same episodes of the five scenarios and of
-# the 40 x 30 m office floor, and the script prints where the two runs part and the paired test.
+# table (outdoor stage 7) and once with stage 7 on mixed maps, both started from it by init_from, the
+# two trainings side by side, each keeping a checkpoint every CHECKPOINT_EVERY chunks (4: ~1 M steps);
+# then the start and every kept checkpoint of both runs are evaluated on the same episodes of the five
+# scenarios and of the 40 x 30 m office floor, and the script prints where the two runs part, each
+# run's success per checkpoint and its spread (one checkpoint's figure on the office floor can be far
+# from the run's level: docs/results_training.md), and the paired test of the two final checkpoints.
 #
 #   bash experiments/stage7_map_kind_pair.sh runs/a1_s1_v19            # 16 M steps, 150 episodes
 #   TOTAL_STEPS=12000000 EPISODES=50 DOCS=out bash experiments/stage7_map_kind_pair.sh runs/a6_s2_v19
+#   bash experiments/stage7_map_kind_pair.sh runs/a1_s0_8M curriculum.advance_success=0.4  # stage 7 at once
 #
 # Writes runs/<run>_16M and runs/<run>_s7mixed with their .log files (the suffix follows TOTAL_STEPS, a
 # whole number of millions), and
 # $DOCS/eval_<M>M_stage7_map_kind_agent<K>_seed<S> and $DOCS/eval_office_40m_agent<K>_<M>M_stage7_map_kind_seed<S>
-# (DOCS defaults to docs; the two runs' training figures go to the first one's training/). Refuses to
-# start if any of them exists (nothing is overwritten); a stopped training is continued by hand with
-# resume=runs/<name>. Extra arguments go to both trainings.
+# (DOCS defaults to docs; the two runs' training figures go to the first one's training/, the success
+# per checkpoint to checkpoints.png in each). Refuses to start if any of them exists (nothing is
+# overwritten); a stopped training is continued by hand with resume=runs/<name>. Extra arguments go to
+# both trainings (a lower curriculum.advance_success moves a run that stays in stage 6 on to stage 7).
+# Until 2026-12-21 the default-table run was a resumed copy of the source (its 3 latest checkpoints
+# kept) and only the final checkpoints were evaluated.
 set -euo pipefail
 
 source_run=${1:?usage: stage7_map_kind_pair.sh runs/<trained run> [train key=value ...]}
@@ -23,6 +30,8 @@ steps=${TOTAL_STEPS:-16000000}
 episodes=${EPISODES:-150}
 docs=${DOCS:-docs}
 office=${OFFICE_MAP:-maps/office.yaml}
+checkpoint_every=${CHECKPOINT_EVERY:-4}
+keep_checkpoints=${KEEP_CHECKPOINTS:-20}
 mixed_kinds="[0,2,0,1,0,1,2]"   # the default table's map kinds with stage 7 mixed (2) instead of outdoor (0)
 
 config="$source_run/config.yaml"
@@ -46,32 +55,25 @@ python -c "import jax, holonav_jax" 2>/dev/null || {
     ". .venv/bin/activate); nothing was started" >&2
   exit 2
 }
+start=$(python -c "import sys; from pathlib import Path; from holonav_jax.run_folder import saved_checkpoints
+print(*saved_checkpoints(Path(sys.argv[1]))[-1:])" "$source_run")
+[[ -n "$start" ]] || { echo "stage7_map_kind_pair.sh: $source_run has no checkpoint; nothing was started" >&2; exit 2; }
+
 [[ -f "$office" ]] || python experiments/office_map.py "$office"
 
-echo "== $source_run (agent $agent, seed $seed) -> $default_run (default table), $mixed_run (stage 7 mixed)"
-cp -r "$source_run" "$default_run"
-python -m holonav_jax.train resume="$default_run" total_steps="$steps" "$@" > "$default_run.log" 2>&1 &
+echo "== $source_run (agent $agent, seed $seed, update $start) -> $default_run (default table), $mixed_run (stage 7 mixed)"
+python -m holonav_jax.train init_from="$source_run/checkpoints/$start" name="$(basename "$default_run")" \
+  runs_dir="$(dirname "$default_run")" total_steps="$steps" checkpoint_every="$checkpoint_every" \
+  keep_checkpoints="$keep_checkpoints" "$@" > "$default_run.log" 2>&1 &
 default_pid=$!
-python -m holonav_jax.train init_from="$source_run" name="$(basename "$mixed_run")" \
-  runs_dir="$(dirname "$mixed_run")" total_steps="$steps" "env.stages.map_kind=$mixed_kinds" "$@" \
-  > "$mixed_run.log" 2>&1 &
+python -m holonav_jax.train init_from="$source_run/checkpoints/$start" name="$(basename "$mixed_run")" \
+  runs_dir="$(dirname "$mixed_run")" total_steps="$steps" checkpoint_every="$checkpoint_every" \
+  keep_checkpoints="$keep_checkpoints" "env.stages.map_kind=$mixed_kinds" "$@" > "$mixed_run.log" 2>&1 &
 mixed_pid=$!
 status=0
 wait $default_pid || { status=$?; echo "== the default-table run failed, see $default_run.log" >&2; }
 wait $mixed_pid || { status=$?; echo "== the mixed run failed, see $mixed_run.log" >&2; }
 [[ $status -eq 0 ]] || exit $status
 
-python -m holonav_jax.evaluate planners="$default_run,$mixed_run" scenarios=all episodes="$episodes" \
-  out="$eval_scenarios"
-python -m holonav_jax.evaluate planners="$default_run,$mixed_run" scenarios="map:$office" \
-  map_goal_distance_min=8 map_goal_distance_max=20 episodes="$episodes" out="$eval_office"
-# exit 2 when no metrics row of either run is in stage 7: then stage 7's map kind never applied
-python experiments/compare_runs.py "$default_run" "$mixed_run" --stage 7 || {
-  echo "== no update of either run in stage 7 within $steps steps: not a pair (the same training twice?)"
-  python experiments/compare_runs.py "$default_run" "$mixed_run"
-}
-python experiments/paired_eval.py "$eval_scenarios/episodes.csv" --metric success --pooled
-python experiments/paired_eval.py "$eval_office/episodes.csv" --metric success
-python experiments/per_map.py "$eval_office"
-python -m holonav_jax.plots "$default_run" "$mixed_run" --out "$eval_scenarios/training"
-echo "== $eval_scenarios (with training/*.png, the two runs' training figures), $eval_office"
+EPISODES="$episodes" OFFICE_MAP="$office" bash "$(dirname "$0")/stage7_pair_eval.sh" \
+  "$source_run/checkpoints/$start" "$default_run" "$mixed_run" "$eval_scenarios" "$eval_office"

@@ -96,3 +96,38 @@ def test_evaluations_of_other_settings_are_not_joined(tmp_path, capsys):
     assert "map_goal_distance" in capsys.readouterr().err
     evaluate.write_settings(near, settings)
     assert checkpoint_curve.main([str(near), str(far)]) == 0
+
+
+def test_spread_over_checkpoints_by_hand(tmp_path, capsys):
+    """Mean, sample sd and range over a run's checkpoints, each checkpoint once: 0.75, 0.05, 0.95 have
+    mean 0.5833, sd sqrt(((0.1667)^2 + (0.5333)^2 + (0.3667)^2) / 2) = 0.4726."""
+    P = checkpoint_curve.Point
+    s = checkpoint_curve.spread([P(1, 0.75, 0, 1), P(2, 0.05, 0, 1), P(3, 0.95, 0, 1)])
+    assert s.checkpoints == 3 and s.low == 0.05 and s.high == 0.95
+    assert s.mean == pytest.approx(0.58333, abs=1e-5) and s.sd == pytest.approx(0.47258, abs=1e-5)
+    one = checkpoint_curve.spread([P(1, 0.4, 0, 1)])
+    assert one.mean == 0.4 and one.sd != one.sd  # nan: no spread from one checkpoint
+
+    rows = [("agent 1 (a, update 4)", "office", "success", 0.9, 0.8, 1.0, 150),  # the shared start
+            ("agent 1 (a, update 8)", "office", "success", 0.2, 0.1, 0.3, 150),
+            ("agent 1 (a, update 12)", "office", "success", 0.4, 0.3, 0.5, 150),
+            ("agent 1 (b, update 4)", "office", "success", 0.9, 0.8, 1.0, 150),
+            ("agent 1 (b, update 8)", "office", "success", 0.8, 0.7, 0.9, 150)]
+    folder = write_results(tmp_path / "eval", rows)
+    series = checkpoint_curve.after_update(checkpoint_curve.read_series([folder], "success"), 4)
+    assert [p.update for p in series["agent 1 (a)"]["office"]] == [8, 12]
+    grouped = checkpoint_curve.panels(series, "scenario")
+    assert list(grouped) == ["office"] and list(grouped["office"]) == ["agent 1 (a)", "agent 1 (b)"]
+    assert grouped["office"]["agent 1 (b)"][1] == [P(8, 0.8, 0.7, 0.9)]
+    assert list(checkpoint_curve.panels(series, "run")) == ["agent 1 (a)", "agent 1 (b)"]
+
+    figure = tmp_path / "by_scenario.png"
+    assert checkpoint_curve.main([str(folder), "--summary", "--after", "4", "--by", "scenario",
+                                  "--runs-dir", str(tmp_path / "none"), "--out", str(figure)]) == 0
+    out = capsys.readouterr().out
+    assert "| agent 1 (a) | office | 2 | 8-12 | 0.30 | 0.14 | 0.20 | 0.40 |" in out
+    assert "| agent 1 (b) | office | 1 | 8-8 | 0.80 |  | 0.80 | 0.80 |" in out
+    assert "| 4 | " not in out  # --after leaves the start out of the per-update table too
+    assert figure.stat().st_size > 0
+    assert checkpoint_curve.main([str(folder), "--after", "8"]) == 2
+    assert "--after: agent 1 (b) has no checkpoint after update 8" in capsys.readouterr().err

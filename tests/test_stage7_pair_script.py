@@ -70,3 +70,56 @@ def test_a_python_without_the_project_is_refused_before_anything_is_copied(tmp_p
     got = _run("runs/a1_s0", cwd=tmp_path, env_extra={"PATH": f"{bin_dir}:/usr/bin:/bin"})
     assert got.returncode == 2 and "cannot import jax and holonav_jax" in got.stderr
     assert _listing(tmp_path) == before
+
+
+def test_a_run_without_a_checkpoint_is_refused_before_anything_is_written(tmp_path):
+    """The pair starts both trainings from the source's latest checkpoint: a run folder without one
+    (a training stopped before its first save) is refused, and not even the office map is written."""
+    import sys
+
+    run = tmp_path / "runs" / "a1_s0"
+    (run / "checkpoints" / "8.orbax-checkpoint-tmp-1").mkdir(parents=True)  # an unfinished save
+    (run / "config.yaml").write_text("agent: 1\nseed: 0\ntotal_steps: 8000000\n")
+    before = _listing(tmp_path)
+    python_dir = str(Path(sys.executable).parent)  # the virtualenv's python, which imports the project
+    got = _run("runs/a1_s0", cwd=tmp_path, env_extra={"PATH": f"{python_dir}:/usr/bin:/bin"})
+    assert got.returncode == 2 and "runs/a1_s0 has no checkpoint; nothing was started" in got.stderr
+    assert _listing(tmp_path) == before
+
+
+EVAL_SCRIPT = SCRIPT.parent / "stage7_pair_eval.sh"
+
+
+def test_the_evaluation_half_refuses_what_it_cannot_evaluate_and_writes_nothing(tmp_path):
+    """stage7_pair_eval.sh: a start that is not a checkpoint, output folders that exist, a missing
+    office map and a run that kept no checkpoint after the start, all before any evaluation."""
+    import sys
+
+    env = {"PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin"}
+    for name, updates in (("src", [248]), ("a", [248, 280, 312]), ("b", [248])):
+        run = tmp_path / "runs" / name
+        for u in updates:
+            (run / "checkpoints" / str(u)).mkdir(parents=True)
+        (run / "config.yaml").write_text("agent: 1\nseed: 0\n")
+    (tmp_path / "maps").mkdir()
+    before = _listing(tmp_path)
+
+    def run(*args):
+        return subprocess.run(["bash", str(EVAL_SCRIPT), *args], cwd=tmp_path, capture_output=True, text=True,
+                              env=env, timeout=60)
+
+    got = run("runs/src/checkpoints/248", "runs/a")
+    assert got.returncode == 2 and "usage: stage7_pair_eval.sh" in got.stderr
+    got = run("runs/src", "runs/a", "runs/b", "out/s", "out/o")
+    assert got.returncode == 2 and "runs/src is not a run's checkpoint" in got.stderr
+    got = run("runs/src/checkpoints/248", "runs/a", "runs/b", "out/s", "out/o")
+    assert got.returncode == 2 and "maps/office.yaml not found" in got.stderr
+    (tmp_path / "maps" / "office.yaml").write_text("image: office.pgm\n")
+    got = run("runs/src/checkpoints/248", "runs/a", "runs/b", "out/s", "out/o")
+    assert got.returncode == 2 and "runs/b kept no checkpoint after update 248; nothing was evaluated" in got.stderr
+    (tmp_path / "out" / "o").mkdir(parents=True)
+    got = run("runs/src/checkpoints/248", "runs/a", "runs/a", "out/s", "out/o")
+    assert got.returncode == 2 and "out/o exists; nothing was evaluated" in got.stderr
+    (tmp_path / "out" / "o").rmdir()
+    (tmp_path / "out").rmdir()
+    assert _listing(tmp_path) == sorted(before + ["maps/office.yaml"])

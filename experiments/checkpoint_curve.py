@@ -189,9 +189,9 @@ def panels(series: dict[str, dict[str, list[Point]]], by: str) -> dict[str, dict
 
 
 def plot(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str, dict[int, int] | None],
-         out: Path, by: str = "run") -> None:
+         out: Path, by: str = "run") -> list[tuple[str, list[str]]]:
     """One panel per run (each scenario a line) or per scenario (each run a line, `by="scenario"`): the
-    metric over the checkpoints, its interval shaded."""
+    metric over the checkpoints, its interval shaded. Returns each panel's (title, line labels)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -214,7 +214,9 @@ def plot(series: dict[str, dict[str, list[Point]]], metric: str, steps: dict[str
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
+    drawn = [(ax.get_title(), [t.get_text() for t in ax.get_legend().get_texts()]) for ax in axes[:, 0]]
     plt.close(fig)
+    return drawn
 
 
 def main(argv=None) -> int:

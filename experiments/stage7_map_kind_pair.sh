@@ -38,6 +38,10 @@ config="$source_run/config.yaml"
 [[ -f "$config" ]] || { echo "stage7_map_kind_pair.sh: $config not found (give a trained run's folder)" >&2; exit 2; }
 agent=$(sed -n 's/^agent: //p' "$config")
 seed=$(sed -n 's/^seed: //p' "$config")
+[[ "$(sed -n 's/^num_seeds: //p' "$config")" == 1 ]] || {
+  echo "stage7_map_kind_pair.sh: $source_run trains several seeds (num_seeds); pair one seed's run" >&2
+  exit 2
+}
 millions=$((steps / 1000000))
 default_run="${source_run}_${millions}M"
 mixed_run="${source_run}_s7mixed"

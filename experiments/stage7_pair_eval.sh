@@ -10,8 +10,11 @@
 #   bash experiments/stage7_pair_eval.sh runs/a1_s0_8M/checkpoints/248 runs/a1_s0_8M_s7out \
 #       runs/a1_s0_8M_s7mix docs/eval_<...> docs/eval_office_40m_<...>      # EPISODES=150 by default
 #
-# Refuses (exit 2, nothing written) output folders that exist, a start that is not a checkpoint, and a
-# run that kept no checkpoint after the start.
+# Refuses (exit 2, nothing written) output folders that exist, a start that is not a checkpoint, a run
+# folder without config.yaml, a run of several seeds (num_seeds > 1: its checkpoints' labels name a seed),
+# two runs in different folders, and a run that kept no checkpoint after the start; says so when a run's
+# recorded init_from is another checkpoint. If an evaluation fails after the first has written its
+# folder, remove that folder before running again.
 set -euo pipefail
 
 usage="usage: stage7_pair_eval.sh runs/<source>/checkpoints/<update> runs/<first> runs/<second> SCENARIOS_OUT OFFICE_OUT"
@@ -34,6 +37,11 @@ for path in "$eval_scenarios" "$eval_office"; do
 done
 [[ -f "$office" ]] || { echo "stage7_pair_eval.sh: $office not found (python experiments/office_map.py $office)" >&2; exit 2; }
 
+[[ "$(dirname "$first_run")" == "$(dirname "$second_run")" ]] || {
+  echo "stage7_pair_eval.sh: $first_run and $second_run must be in one folder (checkpoint_curve reads their env steps from it)" >&2
+  exit 2
+}
+
 after() {  # a run's kept checkpoints after the start, comma-separated as planners (empty if none)
   python -c "import sys; from pathlib import Path; from holonav_jax.run_folder import saved_checkpoints
 print(','.join(f'{sys.argv[1]}/checkpoints/{u}' for u in saved_checkpoints(Path(sys.argv[1])) if u > int(sys.argv[2])))" \
@@ -43,6 +51,14 @@ planners="$start_checkpoint"
 labels=()
 finals=()
 for run in "$first_run" "$second_run"; do
+  [[ -f "$run/config.yaml" ]] || { echo "stage7_pair_eval.sh: $run/config.yaml not found (give a run's folder)" >&2; exit 2; }
+  [[ "$(sed -n 's/^num_seeds: //p' "$run/config.yaml")" == 1 ]] || {
+    echo "stage7_pair_eval.sh: $run trains several seeds (num_seeds); evaluate one seed's checkpoints by hand" >&2
+    exit 2
+  }
+  from=$(sed -n "s/^init_from: //p" "$run/config.yaml" | tr -d "'")
+  [[ "$(realpath -m "$from")" == "$(realpath -m "$start_checkpoint")" ]] ||
+    echo "stage7_pair_eval.sh: note: $run started from ${from:-no checkpoint}, not $start_checkpoint" >&2
   kept=$(after "$run")
   [[ -n "$kept" ]] || { echo "stage7_pair_eval.sh: $run kept no checkpoint after update $start; nothing was evaluated" >&2; exit 2; }
   agent=$(sed -n 's/^agent: //p' "$run/config.yaml")

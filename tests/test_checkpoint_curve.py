@@ -62,6 +62,7 @@ def test_series_sorted_by_update_with_env_steps_from_the_runs_config(tmp_path, c
     out = capsys.readouterr().out
     assert "| update | env steps | obs5 | map_office |" in out and "| 8 | 8,000 | 0.90 | 0.10 |" in out
     assert "| 4 | " in out and "seed 1" not in out  # --run keeps that run only
+    assert "over the checkpoints" not in out  # the spread only with --summary
     assert figure.stat().st_size > 0
 
 
@@ -120,6 +121,16 @@ def test_spread_over_checkpoints_by_hand(tmp_path, capsys):
     assert list(grouped) == ["office"] and list(grouped["office"]) == ["agent 1 (a)", "agent 1 (b)"]
     assert grouped["office"]["agent 1 (b)"][1] == [P(8, 0.8, 0.7, 0.9)]
     assert list(checkpoint_curve.panels(series, "run")) == ["agent 1 (a)", "agent 1 (b)"]
+    drawn = checkpoint_curve.plot(series, "success", {"agent 1 (a)": None, "agent 1 (b)": None},
+                                  tmp_path / "p.png", by="scenario")
+    assert drawn == [("office", ["agent 1 (a)", "agent 1 (b)"])]
+    drawn = checkpoint_curve.plot(series, "success", {"agent 1 (a)": None, "agent 1 (b)": None},
+                                  tmp_path / "p.png", by="run")
+    assert drawn == [("agent 1 (a)", ["office"]), ("agent 1 (b)", ["office"])]
+    # a scenario evaluated only at the start leaves that run's panel, not the run
+    start_only = checkpoint_curve.after_update(
+        {"agent 1 (a)": {"office": [P(4, 0.9, 0.8, 1.0)], "obs5": [P(4, 0.5, 0, 1), P(8, 0.6, 0, 1)]}}, 4)
+    assert start_only == {"agent 1 (a)": {"obs5": [P(8, 0.6, 0, 1)]}}
 
     figure = tmp_path / "by_scenario.png"
     assert checkpoint_curve.main([str(folder), "--summary", "--after", "4", "--by", "scenario",

@@ -27,7 +27,7 @@ def test_a_folder_without_a_config_is_refused(tmp_path):
 def test_an_existing_output_is_refused_and_nothing_is_written(tmp_path):
     run = tmp_path / "runs" / "a6_s2"
     run.mkdir(parents=True)
-    (run / "config.yaml").write_text("agent: 6\nseed: 2\ntotal_steps: 8000000\n")
+    (run / "config.yaml").write_text("agent: 6\nseed: 2\nnum_seeds: 1\ntotal_steps: 8000000\n")
     (tmp_path / "runs" / "a6_s2_s7mixed").mkdir()
     before = _listing(tmp_path)
     got = _run("runs/a6_s2/", cwd=tmp_path)
@@ -46,13 +46,16 @@ def test_an_existing_output_is_refused_and_nothing_is_written(tmp_path):
 def test_an_existing_log_or_a_fraction_of_a_million_steps_is_refused(tmp_path):
     run = tmp_path / "runs" / "a1_s0"
     run.mkdir(parents=True)
-    (run / "config.yaml").write_text("agent: 1\nseed: 0\ntotal_steps: 8000000\n")
+    (run / "config.yaml").write_text("agent: 1\nseed: 0\nnum_seeds: 1\ntotal_steps: 8000000\n")
     (tmp_path / "runs" / "a1_s0_16M.log").write_text("an earlier training's log\n")
     before = _listing(tmp_path)
     got = _run("runs/a1_s0", cwd=tmp_path)
     assert got.returncode == 2 and "runs/a1_s0_16M.log exists; nothing was started" in got.stderr
     got = _run("runs/a1_s0", cwd=tmp_path, env_extra={"TOTAL_STEPS": "12500000"})  # would be named _12M
     assert got.returncode == 2 and "TOTAL_STEPS=12500000 must be a whole number of millions" in got.stderr
+    (run / "config.yaml").write_text("agent: 1\nseed: 0\nnum_seeds: 2\ntotal_steps: 8000000\n")
+    got = _run("runs/a1_s0", cwd=tmp_path)
+    assert got.returncode == 2 and "runs/a1_s0 trains several seeds (num_seeds)" in got.stderr
     assert _listing(tmp_path) == before
 
 
@@ -61,7 +64,7 @@ def test_a_python_without_the_project_is_refused_before_anything_is_copied(tmp_p
     would block the next try."""
     run = tmp_path / "runs" / "a1_s0"
     run.mkdir(parents=True)
-    (run / "config.yaml").write_text("agent: 1\nseed: 0\ntotal_steps: 8000000\n")
+    (run / "config.yaml").write_text("agent: 1\nseed: 0\nnum_seeds: 1\ntotal_steps: 8000000\n")
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     (bin_dir / "python").write_text("#!/bin/sh\nexit 1\n")  # a python that cannot import jax
@@ -79,7 +82,7 @@ def test_a_run_without_a_checkpoint_is_refused_before_anything_is_written(tmp_pa
 
     run = tmp_path / "runs" / "a1_s0"
     (run / "checkpoints" / "8.orbax-checkpoint-tmp-1").mkdir(parents=True)  # an unfinished save
-    (run / "config.yaml").write_text("agent: 1\nseed: 0\ntotal_steps: 8000000\n")
+    (run / "config.yaml").write_text("agent: 1\nseed: 0\nnum_seeds: 1\ntotal_steps: 8000000\n")
     before = _listing(tmp_path)
     python_dir = str(Path(sys.executable).parent)  # the virtualenv's python, which imports the project
     got = _run("runs/a1_s0", cwd=tmp_path, env_extra={"PATH": f"{python_dir}:/usr/bin:/bin"})
@@ -100,7 +103,8 @@ def test_the_evaluation_half_refuses_what_it_cannot_evaluate_and_writes_nothing(
         run = tmp_path / "runs" / name
         for u in updates:
             (run / "checkpoints" / str(u)).mkdir(parents=True)
-        (run / "config.yaml").write_text("agent: 1\nseed: 0\n")
+        (run / "config.yaml").write_text("agent: 1\nseed: 0\nnum_seeds: 1\n"
+                                         + ("init_from: runs/src/checkpoints/248\n" if name != "src" else ""))
     (tmp_path / "maps").mkdir()
     before = _listing(tmp_path)
 
@@ -120,6 +124,22 @@ def test_the_evaluation_half_refuses_what_it_cannot_evaluate_and_writes_nothing(
     (tmp_path / "out" / "o").mkdir(parents=True)
     got = run("runs/src/checkpoints/248", "runs/a", "runs/a", "out/s", "out/o")
     assert got.returncode == 2 and "out/o exists; nothing was evaluated" in got.stderr
-    (tmp_path / "out" / "o").rmdir()
+    (tmp_path / "out" / "o").rename(tmp_path / "out" / "s")
+    got = run("runs/src/checkpoints/248", "runs/a", "runs/a", "out/s", "out/o")
+    assert got.returncode == 2 and "out/s exists; nothing was evaluated" in got.stderr
+    (tmp_path / "out" / "s").rmdir()
     (tmp_path / "out").rmdir()
+    got = run("runs/src/checkpoints/248", "runs/a", "elsewhere/b", "out/s", "out/o")
+    assert got.returncode == 2 and "must be in one folder" in got.stderr
+    got = run("runs/src/checkpoints/248", "runs/a", "runs/missing", "out/s", "out/o")
+    assert got.returncode == 2 and "runs/missing/config.yaml not found" in got.stderr
+    (tmp_path / "runs" / "b" / "config.yaml").write_text("agent: 1\nseed: 0\nnum_seeds: 2\n")
+    got = run("runs/src/checkpoints/248", "runs/a", "runs/b", "out/s", "out/o")
+    assert got.returncode == 2 and "runs/b trains several seeds" in got.stderr
+    (tmp_path / "runs" / "b" / "config.yaml").write_text(
+        "agent: 1\nseed: 0\nnum_seeds: 1\ninit_from: runs/a/checkpoints/248\n")
+    got = run("runs/src/checkpoints/248", "runs/a", "runs/b", "out/s", "out/o")  # b started elsewhere: said
+    assert got.returncode == 2
+    assert "note: runs/b started from runs/a/checkpoints/248, not runs/src/checkpoints/248" in got.stderr
+    assert "note: runs/a" not in got.stderr
     assert _listing(tmp_path) == sorted(before + ["maps/office.yaml"])

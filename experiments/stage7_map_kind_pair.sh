@@ -10,7 +10,7 @@
 #
 #   bash experiments/stage7_map_kind_pair.sh runs/a1_s1_v19            # 16 M steps, 150 episodes
 #   TOTAL_STEPS=12000000 EPISODES=50 DOCS=out bash experiments/stage7_map_kind_pair.sh runs/a6_s2_v19
-#   bash experiments/stage7_map_kind_pair.sh runs/a1_s0_8M curriculum.advance_success=0.4  # stage 7 at once
+#   bash experiments/stage7_map_kind_pair.sh runs/a1_s0_8M init_stage=7   # a run in stage 6: stage 7 at once
 #
 # Writes runs/<run>_16M and runs/<run>_s7mixed with their .log files (the suffix follows TOTAL_STEPS, a
 # whole number of millions), and
@@ -18,7 +18,8 @@
 # (DOCS defaults to docs; the two runs' training figures go to the first one's training/, the success
 # per checkpoint to checkpoints.png in each). Refuses to start if any of them exists (nothing is
 # overwritten); a stopped training is continued by hand with resume=runs/<name>. Extra arguments go to
-# both trainings (a lower curriculum.advance_success moves a run that stays in stage 6 on to stage 7).
+# both trainings (init_stage=7 moves a run that stays in stage 6 on to stage 7 at its start; until
+# 2026-12-21, curriculum.advance_success=0.4 did it at the next curriculum decision).
 # Until 2026-12-21 the default-table run was a resumed copy of the source (its 3 latest checkpoints
 # kept) and only the final checkpoints were evaluated.
 set -euo pipefail

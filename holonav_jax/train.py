@@ -13,9 +13,9 @@ updates per call; this host loop around it writes the run folder:
 given with it; a new `total_steps` is written to the run's config.yaml). `init_from=runs/<name>` (or
 `runs/<name>/checkpoints/<update>`) starts a new run, `name=` required, from that run's latest (or that)
 checkpoint with the source's config and the numbers given here: e.g. the same policy trained on from
-update 248 with another stage table. The new folder begins with the source's metrics and stage history
-up to the checkpoint. `--help` lists every key with its default. Bad input exits with status 2 and names
-the key.
+update 248 with another stage table; `init_stage=N` moves it to stage N at its start (as a curriculum
+switch would). The new folder begins with the source's metrics and stage history up to the checkpoint.
+`--help` lists every key with its default. Bad input exits with status 2 and names the key.
 
 Multi-host: with `JAX_COORDINATOR_ADDRESS` set, `jax.distributed.initialize` runs first (the process
 count and index from `JAX_NUM_PROCESSES` / `JAX_PROCESS_ID`, or from a cluster JAX detects, e.g.
@@ -59,6 +59,7 @@ INIT_FROM_ANNEALED_KEYS = ("ppo.epochs", "ppo.num_minibatches")
 NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "progress", "total_steps", "checkpoint_every",
                      "keep_checkpoints")
 METRICS_FILE, STAGES_FILE = "metrics.csv", "stage_history.csv"
+STAGE_COLUMNS = ["seed", "update", "env_steps", "from_stage", "to_stage"]
 LOCK_FILE = ".lock"  # held (flock) by the process training into the folder
 
 METRIC_COLUMNS = (
@@ -155,12 +156,12 @@ def _resolve_init_from(pairs: dict[str, str]) -> tuple[TrainConfig, Path]:
     for key in ("env.agent", "env.stage"):
         if key in pairs:
             raise UsageError(f"{key}: cannot be given with init_from (set by the source run)")
-    base = dataclasses.replace(saved, resume="")
+    base = dataclasses.replace(saved, resume="", init_stage=0)  # the source's own move is not this run's
     cfg = cli.parse(TrainConfig, [f"{k}={v}" for k, v in pairs.items()], defaults=base).with_env_resolved()
     before, after = _flatten(saved), _flatten(cfg)
     for key in INIT_FROM_KEPT_KEYS + (INIT_FROM_ANNEALED_KEYS if saved.ppo.anneal_learning_rate else ()):
         if after[key] != before[key]:
-            why = {"curriculum.start_stage": "the run goes on in the checkpoint's stage; the curriculum moves it",
+            why = {"curriculum.start_stage": "the run goes on in the checkpoint's stage; init_stage= moves it",
                    "ppo.anneal_learning_rate": "it changes the optimizer state's structure"}.get(
                 key, "with ppo.anneal_learning_rate the schedule counts the source's optimizer steps")
             raise UsageError(f"{key}: cannot change with init_from ({why}; the source run has {before[key]})")
@@ -443,8 +444,7 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, hel
         done_updates = 0
     keep_until = done_updates if resuming else None
     metrics_log = CsvLog(run_dir / METRICS_FILE, METRIC_COLUMNS, keep_until) if primary else NoLog()
-    stages_log = (CsvLog(run_dir / STAGES_FILE, ["seed", "update", "env_steps", "from_stage", "to_stage"],
-                         keep_until) if primary else NoLog())
+    stages_log = CsvLog(run_dir / STAGES_FILE, STAGE_COLUMNS, keep_until) if primary else NoLog()
 
     progress = None
     unsaved, status, warned_invalid = not resuming, 0, False
@@ -518,6 +518,10 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
     """(state, config as recorded) of a run started from `cfg.init_from`, its folder created with the
     source's metrics and stage history up to the checkpoint; None after printing why it cannot start
     (nothing is created then)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
     from holonav_jax import checkpoint, trainer
 
     source, step = checkpoint_source(cfg.init_from)
@@ -539,6 +543,13 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
     finally:
         source_store.close()
     state = trainer.adopt_numbers(prog, restored)
+    moves = []
+    if cfg.init_stage:
+        before = np.asarray(jax.device_get(state.env_params.stage))
+        state = trainer.make_stage_move(prog, state)(state, jnp.int32(cfg.init_stage))
+        moves = [{"seed": cfg.seed + s, "update": step, "env_steps": step * cfg.steps_per_update,
+                  "from_stage": int(stage), "to_stage": cfg.init_stage}
+                 for s, stage in enumerate(before) if stage != cfg.init_stage]
     cfg = dataclasses.replace(cfg, init_from=str(source / CHECKPOINT_DIR / str(step)))
     if primary:
         run_dir.mkdir(parents=True)
@@ -546,9 +557,15 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
         for name in (METRICS_FILE, STAGES_FILE):  # `CsvLog` then drops the rows past the checkpoint
             if (source / name).is_file():
                 shutil.copyfile(source / name, run_dir / name)
+        CsvLog(run_dir / STAGES_FILE, STAGE_COLUMNS, keep_until_update=step).append(moves)
     print(f"[train] {run_dir}: started from {cfg.init_from} (update {step}, "
           f"{step * cfg.steps_per_update:,} steps per seed); settings changed: {', '.join(changed) or 'none'}",
           flush=True)
+    if cfg.init_stage:
+        moved = ", ".join(f"seed {m['seed']} from stage {m['from_stage']}" for m in moves)
+        print(f"[train] init_stage={cfg.init_stage}: "
+              + (f"moved {moved} (pool rebuilt, episodes restarted)" if moves else "already in that stage"),
+              flush=True)
     return state, cfg
 
 

@@ -94,8 +94,13 @@ class TrainConfig:
     # A checkpoint to start a new run from: a run folder (its latest) or runs/<name>/checkpoints/<update>. The
     # parameters, optimizer, environments, level pool, stage and update count come from it; every number
     # of this config (stage table, rewards, PPO, curriculum) replaces the checkpoint's, except
-    # curriculum.start_stage and ppo.anneal_learning_rate, which must stay the source's (train.py).
+    # curriculum.start_stage and ppo.anneal_learning_rate, which must stay the source's (train.py); the
+    # stage goes on unless init_stage moves it.
     init_from: str = ""
+    # With init_from: the stage the new run starts in, moved there at its start as a curriculum switch
+    # moves a run (the level pool rebuilt for it, every episode restarted, the curriculum's sample begun
+    # anew); 0 (the default) goes on in the checkpoint's stage.
+    init_stage: int = 0
     preset: str = "cpu"  # "cpu" or "gpu": the defaults of `network` and `num_envs` (see PRESETS)
     progress: str = "auto"  # "auto" (a bar on a terminal), "bar" or "log"
     network: NetworkConfig = NetworkConfig()
@@ -200,6 +205,10 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
     for name in ("scan_features", "joint_features", "lstm_size", "head_size"):
         if getattr(n, name) < 1:
             _fail(f"network.{name}", f"must be >= 1, got {getattr(n, name)}")
+    if not 0 <= cfg.init_stage <= NUM_STAGES:
+        _fail("init_stage", f"must be in 0..{NUM_STAGES} (0: the checkpoint's stage), got {cfg.init_stage}")
+    if cfg.init_stage and not cfg.init_from:
+        _fail("init_stage", "only with init_from (a new run starts in curriculum.start_stage)")
     if not 1 <= c.start_stage <= NUM_STAGES:
         _fail("curriculum.start_stage", f"must be in 1..{NUM_STAGES}, got {c.start_stage}")
     if not 0 < c.advance_success <= 1:

@@ -245,17 +245,49 @@ def update_seeds(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, j
     ts, restart_keys = _over_seeds(lambda s, k, sw, st: renew_pool(prog, s, k, sw, st))(
         ts, refresh_keys, switched, metrics["next_stage"])
     metrics["invalid_levels"] = jnp.sum(~ts.env_params.pool.levels.valid, axis=1)
+    return _restart_switched(prog, ts, switched, restart_keys), metrics
+
+
+def _per_seed_where(flags: jax.Array, new, old):
+    """Per seed (leading axis), `new` where `flags` is set, else `old` (trees of the same structure)."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(flags.reshape(flags.shape + (1,) * (a.ndim - 1)), a, b),
+                                  new, old)
+
+
+def _restart_switched(prog: Program, ts: TrainState, switched: jax.Array, restart_keys: jax.Array) -> TrainState:
+    """`ts` with every episode of the seeds that `switched` restarted (fresh environments on their new
+    pool, zero LSTM carries, an armed sample); the other seeds' rollouts unchanged."""
     env_ids = _local_env_ids(prog.cfg, jax.lax.axis_index(ENV_AXIS))
 
     def restart(ts):
         fresh = _over_seeds(lambda p, k: ppo.initial_rollout_state(prog.env, p, prog.cfg.network, k, env_ids))(
             ts.env_params, restart_keys)
-        rollout = jax.tree_util.tree_map(
-            lambda new, old: jnp.where(switched.reshape(switched.shape + (1,) * (new.ndim - 1)), new, old),
-            fresh, ts.rollout)
-        return ts._replace(rollout=rollout)
+        return ts._replace(rollout=_per_seed_where(switched, fresh, ts.rollout))
 
-    return jax.lax.cond(jnp.any(switched), restart, lambda ts: ts, ts), metrics
+    return jax.lax.cond(jnp.any(switched), restart, lambda ts: ts, ts)
+
+
+def move_to_stage(prog: Program, ts: TrainState, stage: jax.Array) -> TrainState:
+    """`ts` (stacked over seeds, inside shard_map) with every seed that is not in `stage` moved there as a
+    curriculum switch moves it: the whole level pool rebuilt for `stage`, every episode restarted, the
+    curriculum's sample begun anew. Parameters, optimizer and update count stay; seeds already in `stage`
+    are returned unchanged."""
+    switched = ts.env_params.stage != stage
+    target = jnp.broadcast_to(stage, switched.shape).astype(jnp.int32)
+    moved, restart_keys = _over_seeds(lambda s, k, sw, st: renew_pool(prog, s, k, sw, st))(
+        ts, ts.key, switched, target)  # ts.key: the refresh's key, unused where the pool is rebuilt
+    moved = _restart_switched(prog, moved, switched, restart_keys)
+    moved = moved._replace(curriculum=jax.tree_util.tree_map(jnp.zeros_like, moved.curriculum))
+    return _per_seed_where(switched, moved, ts)
+
+
+def make_stage_move(prog: Program, example: TrainState):
+    """jitted `(TrainState, int32 stage) -> TrainState`: `move_to_stage` over all devices (the stage an
+    argument, so one program serves every stage)."""
+    specs = state_specs(example)
+    sharded = jax.shard_map(lambda ts, stage: move_to_stage(prog, ts, stage), mesh=prog.mesh,
+                            in_specs=(specs, P()), out_specs=specs)
+    return jax.jit(sharded, out_shardings=state_shardings(prog, example))
 
 
 def state_specs(state: TrainState) -> TrainState:

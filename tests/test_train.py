@@ -106,6 +106,39 @@ def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_progr
     assert np.all(np.asarray(after.env_params.pool.levels.stage)[0] == 3)
 
 
+def test_a_move_to_another_stage_is_a_stage_switch_of_every_seed_not_there(tiny_program):
+    """`trainer.move_to_stage` (what `init_stage=` does at an init_from start): each seed outside the
+    stage gets the whole pool rebuilt for it, every episode restarted with zero carries and an armed
+    sample, the curriculum's counts emptied; parameters, optimizer and update count stay bit for bit. A
+    seed already in the stage is returned as it was, and a seed's move does not depend on the others'."""
+    prog, _, _, (trained, _) = tiny_program
+    move = trainer.make_stage_move(prog, trained)
+    started = trained._replace(curriculum=trained.curriculum._replace(
+        episodes=jnp.full_like(trained.curriculum.episodes, 9),
+        successes=jnp.full_like(trained.curriculum.successes, 4)))
+    moved = move(started, jnp.int32(3))
+    assert np.all(np.asarray(started.env_params.stage) == 1)
+    np.testing.assert_array_equal(np.asarray(moved.env_params.stage), [3, 3])
+    levels = moved.env_params.pool.levels
+    assert np.all(np.asarray(levels.stage) == 3) and np.all(np.asarray(levels.valid))
+    assert np.all(np.asarray(moved.env_params.pool.cursor) == 0)
+    assert np.all(np.asarray(moved.rollout.start)) and np.all(np.asarray(moved.rollout.env_state.step) == 0)
+    assert np.all(np.asarray(moved.rollout.sample_armed)) and not np.any(np.asarray(moved.rollout.sampled))
+    assert all(not np.any(np.asarray(x)) for x in jax.tree_util.tree_leaves(moved.rollout.carry))
+    assert not np.any(np.asarray(moved.curriculum.episodes)) and not np.any(np.asarray(moved.curriculum.successes))
+    for kept in ("params", "opt_state", "update", "hyper"):
+        assert tree_equal(getattr(moved, kept), getattr(started, kept)), kept
+    # Every episode stands at the start of its level of the new pool.
+    ids, starts = np.asarray(moved.rollout.env_state.level_id), np.asarray(levels.start)
+    for s in range(SEEDS):
+        np.testing.assert_array_equal(np.asarray(moved.rollout.env_state.pose)[s], starts[s][ids[s]])
+    assert tree_equal(move(moved, jnp.int32(3)), moved)  # already there: unchanged
+    # Seed 0 already in stage 3, seed 1 not: seed 0 stays, seed 1 moves as it did beside a moving seed 0.
+    mixed = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[:1], b[1:]]), moved, started)
+    again = move(mixed, jnp.int32(3))
+    assert tree_equal(_seed(again, 0), _seed(moved, 0)) and tree_equal(_seed(again, 1), _seed(moved, 1))
+
+
 # Every number the training state holds, changed: PPO, optimizer, curriculum, reward (its switches too),
 # robot, episode, plan, the stage table, the map generator and the crowd.
 OTHER_NUMBERS = [
@@ -148,7 +181,8 @@ NOT_IN_THE_CHUNK = ["seed=4", "env.pool_seed=3", "network.initial_log_std=-1.0",
 # to it as to its sizes). Listed so that a new setting must be put in one of the classes: a number a user
 # sweeps belongs in the state (OTHER_NUMBERS).
 SHAPES_AND_STRUCTURE = {
-    "agent", "env.agent", "env.stage", "preset", "resume", "init_from", "num_seeds", "num_envs", "updates_per_chunk",
+    "agent", "env.agent", "env.stage", "preset", "resume", "init_from", "init_stage", "num_seeds", "num_envs",
+    "updates_per_chunk",
     "network.scan_groups", "network.scan_channels", "network.scan_features", "network.scan_encoder",
     "network.joint_features", "network.lstm_size", "network.head_size", "ppo.rollout_steps", "ppo.epochs",
     "ppo.num_minibatches", "ppo.anneal_learning_rate", "curriculum.refresh_levels", "env.pool_size",
@@ -602,6 +636,7 @@ def test_pool_reserve_must_fit_the_pool():
     (["ppo.learning_rate=@x"], "ppo.learning_rate: cannot read '@x'"),
     (["name=a/b"], "name: must be a folder name"),
     (["name=.."], "name: "),
+    (["init_stage=3"], "init_stage: only with init_from"),
 ])
 def test_bad_cli_input_exits_2_naming_the_key(args, key, tmp_path, capsys):
     assert train.main([*args, f"runs_dir={tmp_path}"]) == 2
@@ -1067,6 +1102,39 @@ def test_init_from_trains_with_the_new_numbers(cli_runs, tmp_path, capsys):
     assert int(np.asarray(frozen.update).max()) == start + 2
 
 
+def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tmp_path, capsys):
+    """`init_from=... init_stage=3`: the new run's first checkpoint and every update it trains are in
+    stage 3, its stage history records the move of each seed at the checkpoint's update, its config the
+    setting; a later init_from from it does not move again unless asked."""
+    from holonav_jax import checkpoint
+    root, _ = cli_runs
+    source = root / "straight"
+    start = _saved(source)[-2]
+    hold = "curriculum.min_episodes=1073741824"  # no decision: the curriculum cannot move it on
+    assert train.main([f"init_from={source / 'checkpoints' / str(start)}", f"runs_dir={tmp_path}", "name=moved",
+                       "init_stage=3", hold, f"total_steps={(start + 2) * 256}"]) == 0
+    out = capsys.readouterr().out
+    assert "init_stage=3: moved seed 0 from stage 1, seed 1 from stage 1" in out
+    run = tmp_path / "moved"
+    rows = read_metrics(run)
+    assert {r["stage"] for r in rows if int(r["update"]) <= start} == {"1"}
+    assert [r["stage"] for r in rows if int(r["update"]) > start] == ["3"] * (2 * SEEDS)
+    with (run / train.STAGES_FILE).open() as f:
+        history = list(csv.DictReader(f))
+    assert [(r["seed"], r["update"], r["from_stage"], r["to_stage"]) for r in history] == [
+        ("0", str(start), "1", "3"), ("1", str(start), "1", "3")]
+    cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    assert cfg.init_stage == 3
+    prog = trainer.make_program(validate(cfg, jax.device_count()))
+    abstract = jax.eval_shape(trainer.make_init(prog), jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS)))
+    store = checkpoint.Store(run / "checkpoints", 3)
+    first = store.restore(start, abstract, trainer.state_shardings(prog, abstract))
+    store.close()
+    assert np.all(np.asarray(first.env_params.stage) == 3)
+    assert np.all(np.asarray(first.env_params.pool.levels.stage) == 3)
+    assert train.resolve([f"init_from={run}", "name=next", f"runs_dir={tmp_path}"], 1)[0].init_stage == 0
+
+
 @pytest.mark.parametrize("args, key", [
     (["name=wider", "num_envs=32"], "num_envs"),  # a shape: the checkpoint does not fit
     (["name=seeded", "seed=3"], "seed"),
@@ -1075,6 +1143,8 @@ def test_init_from_trains_with_the_new_numbers(cli_runs, tmp_path, capsys):
     (["name=both", "resume=x"], "resume"),
     (["name=later", "curriculum.start_stage=3"], "curriculum.start_stage: cannot change with init_from"),
     (["name=annealed", "ppo.anneal_learning_rate=true"], "ppo.anneal_learning_rate: cannot change with init_from"),
+    (["name=beyond", "init_stage=8"], "init_stage: must be in 0..7"),
+    (["name=moved", "curriculum.start_stage=3"], "init_stage= moves it"),
 ])
 def test_init_from_bad_input_exits_2_naming_the_key_and_creates_nothing(cli_runs, tmp_path, capsys, args, key):
     root, _ = cli_runs

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One paired comparison of the last stage's map kind (README, "The last stage's maps and the office
-# floor"): a trained run's latest checkpoint goes on to TOTAL_STEPS twice, once with the default stage
+# floor"): a trained run's latest checkpoint (or the one named) goes on to TOTAL_STEPS twice, once with the default stage
 # table (outdoor stage 7) and once with stage 7 on mixed maps, both started from it by init_from, the
 # two trainings side by side, each keeping a checkpoint every CHECKPOINT_EVERY chunks (4: ~1 M steps);
 # then the start and every kept checkpoint of both runs are evaluated on the same episodes of the five
@@ -10,6 +10,7 @@
 #
 #   bash experiments/stage7_map_kind_pair.sh runs/a1_s1_v19            # 16 M steps, 150 episodes
 #   TOTAL_STEPS=12000000 EPISODES=50 DOCS=out bash experiments/stage7_map_kind_pair.sh runs/a6_s2_v19
+#   bash experiments/stage7_map_kind_pair.sh runs/a6_s0_8M/checkpoints/240 init_stage=7   # that checkpoint
 #   bash experiments/stage7_map_kind_pair.sh runs/a1_s0_8M init_stage=7   # a run in stage 6: stage 7 at once
 #
 # Writes runs/<run>_16M and runs/<run>_s7mixed with their .log files (the suffix follows TOTAL_STEPS, a
@@ -24,9 +25,18 @@
 # kept) and only the final checkpoints were evaluated.
 set -euo pipefail
 
-source_run=${1:?usage: stage7_map_kind_pair.sh runs/<trained run> [train key=value ...]}
+source_run=${1:?usage: stage7_map_kind_pair.sh runs/<trained run>[/checkpoints/<update>] [train key=value ...]}
 shift
 source_run=${source_run%/}
+start=""
+if [[ "$(basename "$(dirname "$source_run")")" == checkpoints ]]; then  # a checkpoint of the run, not its latest
+  start=$(basename "$source_run")
+  source_run=$(dirname "$(dirname "$source_run")")
+  [[ "$start" =~ ^[0-9]+$ ]] || {
+    echo "stage7_map_kind_pair.sh: $source_run/checkpoints/$start is not a checkpoint (checkpoints/<update>)" >&2
+    exit 2
+  }
+fi
 steps=${TOTAL_STEPS:-16000000}
 episodes=${EPISODES:-150}
 docs=${DOCS:-docs}
@@ -60,9 +70,15 @@ python -c "import jax, holonav_jax" 2>/dev/null || {
     ". .venv/bin/activate); nothing was started" >&2
   exit 2
 }
-start=$(python -c "import sys; from pathlib import Path; from holonav_jax.run_folder import saved_checkpoints
-print(*saved_checkpoints(Path(sys.argv[1]))[-1:])" "$source_run")
-[[ -n "$start" ]] || { echo "stage7_map_kind_pair.sh: $source_run has no checkpoint; nothing was started" >&2; exit 2; }
+saved=$(python -c "import sys; from pathlib import Path; from holonav_jax.run_folder import saved_checkpoints
+print(*saved_checkpoints(Path(sys.argv[1])))" "$source_run")
+[[ -n "$saved" ]] || { echo "stage7_map_kind_pair.sh: $source_run has no checkpoint; nothing was started" >&2; exit 2; }
+if [[ -z "$start" ]]; then
+  start=${saved##* }
+elif [[ " $saved " != *" $start "* ]]; then
+  echo "stage7_map_kind_pair.sh: $source_run has no complete checkpoint $start (it keeps: $saved); nothing was started" >&2
+  exit 2
+fi
 
 [[ -f "$office" ]] || python experiments/office_map.py "$office"
 

@@ -90,6 +90,30 @@ def test_a_run_without_a_checkpoint_is_refused_before_anything_is_written(tmp_pa
     assert _listing(tmp_path) == before
 
 
+def test_a_named_checkpoint_the_run_does_not_keep_is_refused(tmp_path):
+    """`runs/<run>/checkpoints/<update>` pairs from that checkpoint instead of the latest: one the run
+    does not keep (complete), or a name that is no update, is refused before anything is written, and
+    the outputs are still named from the run's agent and seed."""
+    import sys
+
+    run = tmp_path / "runs" / "a6_s0"
+    for name in ("200", "240", "248", "256.orbax-checkpoint-tmp-3"):
+        (run / "checkpoints" / name).mkdir(parents=True)
+    (run / "config.yaml").write_text("agent: 6\nseed: 0\nnum_seeds: 1\ntotal_steps: 8000000\n")
+    before = _listing(tmp_path)
+    env = {"PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin"}
+    for update in ("256", "244"):
+        got = _run(f"runs/a6_s0/checkpoints/{update}/", "init_stage=7", cwd=tmp_path, env_extra=env)
+        assert got.returncode == 2, got.stderr
+        assert f"runs/a6_s0 has no complete checkpoint {update} (it keeps: 200 240 248)" in got.stderr
+    got = _run("runs/a6_s0/checkpoints/latest", cwd=tmp_path, env_extra=env)
+    assert got.returncode == 2 and "runs/a6_s0/checkpoints/latest is not a checkpoint" in got.stderr
+    (tmp_path / "docs" / "eval_16M_stage7_map_kind_agent6_seed0").mkdir(parents=True)
+    got = _run("runs/a6_s0/checkpoints/240", cwd=tmp_path, env_extra=env)
+    assert got.returncode == 2 and "docs/eval_16M_stage7_map_kind_agent6_seed0 exists" in got.stderr
+    assert _listing(tmp_path) == sorted(before + ["docs", "docs/eval_16M_stage7_map_kind_agent6_seed0"])
+
+
 EVAL_SCRIPT = SCRIPT.parent / "stage7_pair_eval.sh"
 
 

@@ -27,16 +27,21 @@ set -euo pipefail
 
 source_run=${1:?usage: stage7_map_kind_pair.sh runs/<trained run>[/checkpoints/<update>] [train key=value ...]}
 shift
-source_run=${source_run%/}
+while [[ "$source_run" == */ ]]; do source_run=${source_run%/}; done
 start=""
-if [[ "$(basename "$(dirname "$source_run")")" == checkpoints ]]; then  # a checkpoint of the run, not its latest
-  start=$(basename "$source_run")
+if [[ ! -f "$source_run/config.yaml" && "$(basename "$(dirname "$source_run")")" == checkpoints ]]; then
+  start=$(basename "$source_run")  # a checkpoint of the run, not its latest
   source_run=$(dirname "$(dirname "$source_run")")
   [[ "$start" =~ ^[0-9]+$ ]] || {
     echo "stage7_map_kind_pair.sh: $source_run/checkpoints/$start is not a checkpoint (checkpoints/<update>)" >&2
     exit 2
   }
+  start=$((10#$start))  # 0240 is checkpoint 240
 fi
+[[ "$(basename "$source_run")" != . ]] || {
+  echo "stage7_map_kind_pair.sh: name the run by its folder (runs/<name>), not ., so that the pair's runs get names" >&2
+  exit 2
+}
 steps=${TOTAL_STEPS:-16000000}
 episodes=${EPISODES:-150}
 docs=${DOCS:-docs}
@@ -46,7 +51,10 @@ keep_checkpoints=${KEEP_CHECKPOINTS:-20}
 mixed_kinds="[0,2,0,1,0,1,2]"   # the default table's map kinds with stage 7 mixed (2) instead of outdoor (0)
 
 config="$source_run/config.yaml"
-[[ -f "$config" ]] || { echo "stage7_map_kind_pair.sh: $config not found (give a trained run's folder)" >&2; exit 2; }
+[[ -f "$config" ]] || {
+  echo "stage7_map_kind_pair.sh: $config not found (give a trained run's folder, or one of its checkpoints)" >&2
+  exit 2
+}
 agent=$(sed -n 's/^agent: //p' "$config")
 seed=$(sed -n 's/^seed: //p' "$config")
 [[ "$(sed -n 's/^num_seeds: //p' "$config")" == 1 ]] || {

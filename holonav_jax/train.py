@@ -56,8 +56,8 @@ INIT_FROM_KEPT_KEYS = ("curriculum.start_stage", "ppo.anneal_learning_rate")
 # other optimizer steps per update would put it elsewhere (fewer epochs: the rate would already be 0).
 INIT_FROM_ANNEALED_KEYS = ("ppo.epochs", "ppo.num_minibatches")
 # Settings that are not part of what a run computes: left out of the "changed settings" a start reports.
-NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "progress", "total_steps", "checkpoint_every",
-                     "keep_checkpoints")
+NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "init_stage", "progress", "total_steps",
+                     "checkpoint_every", "keep_checkpoints")  # init_stage: the start reports its own line
 METRICS_FILE, STAGES_FILE = "metrics.csv", "stage_history.csv"
 STAGE_COLUMNS = ["seed", "update", "env_steps", "from_stage", "to_stage"]
 LOCK_FILE = ".lock"  # held (flock) by the process training into the folder
@@ -519,7 +519,6 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
     source's metrics and stage history up to the checkpoint; None after printing why it cannot start
     (nothing is created then)."""
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     from holonav_jax import checkpoint, trainer
@@ -546,10 +545,11 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
     moves = []
     if cfg.init_stage:
         before = np.asarray(jax.device_get(state.env_params.stage))
-        state = trainer.make_stage_move(prog, state)(state, jnp.int32(cfg.init_stage))
         moves = [{"seed": cfg.seed + s, "update": step, "env_steps": step * cfg.steps_per_update,
                   "from_stage": int(stage), "to_stage": cfg.init_stage}
                  for s, stage in enumerate(before) if stage != cfg.init_stage]
+        if moves:  # (seeds already there would come back unchanged: nothing to compile)
+            state = trainer.make_stage_move(prog, state)(state, np.int32(cfg.init_stage))
     cfg = dataclasses.replace(cfg, init_from=str(source / CHECKPOINT_DIR / str(step)))
     if primary:
         run_dir.mkdir(parents=True)

@@ -114,6 +114,34 @@ def test_a_named_checkpoint_the_run_does_not_keep_is_refused(tmp_path):
     assert _listing(tmp_path) == sorted(before + ["docs", "docs/eval_16M_stage7_map_kind_agent6_seed0"])
 
 
+def test_a_named_checkpoint_is_where_both_trainings_start(tmp_path):
+    """A kept checkpoint (also written 0240, or with a trailing slash) is the `init_from` of both
+    trainings, which get the extra arguments (a stand-in python records the trainer's arguments and
+    fails, so the script stops before any evaluation)."""
+    import sys
+
+    run = tmp_path / "runs" / "a6_s0"
+    for name in ("200", "240", "248"):
+        (run / "checkpoints" / name).mkdir(parents=True)
+    (run / "config.yaml").write_text("agent: 6\nseed: 0\nnum_seeds: 1\ntotal_steps: 8000000\n")
+    (tmp_path / "office.yaml").write_text("a map\n")
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python").write_text(
+        f'#!/bin/sh\nif [ "$1 $2" = "-m holonav_jax.train" ]; then echo "$@" >> "{tmp_path}/trainer_args"; exit 3; fi\n'
+        f'exec "{sys.executable}" "$@"\n')
+    (bin_dir / "python").chmod(0o755)
+    env = {"PATH": f"{bin_dir}:/usr/bin:/bin", "OFFICE_MAP": "office.yaml"}
+    for given in ("runs/a6_s0/checkpoints/0240/", "runs/a6_s0/checkpoints/240"):
+        got = _run(given, "init_stage=7", cwd=tmp_path, env_extra=env)
+        assert got.returncode == 3 and "== runs/a6_s0 (agent 6, seed 0, update 240)" in got.stdout, got.stderr
+        args = (tmp_path / "trainer_args").read_text().splitlines()
+        assert len(args) == 2 and all("init_from=runs/a6_s0/checkpoints/240 " in a for a in args)
+        assert all(a.endswith(" init_stage=7") for a in args) and sum("env.stages.map_kind" in a for a in args) == 1
+        for leftover in ("trainer_args", "runs/a6_s0_16M.log", "runs/a6_s0_s7mixed.log"):
+            (tmp_path / leftover).unlink()
+
+
 EVAL_SCRIPT = SCRIPT.parent / "stage7_pair_eval.sh"
 
 

@@ -128,11 +128,14 @@ def test_a_move_to_another_stage_is_a_stage_switch_of_every_seed_not_there(tiny_
     assert not np.any(np.asarray(moved.curriculum.episodes)) and not np.any(np.asarray(moved.curriculum.successes))
     for kept in ("params", "opt_state", "update", "hyper"):
         assert tree_equal(getattr(moved, kept), getattr(started, kept)), kept
+    new_keys, old_keys = np.asarray(moved.key), np.asarray(started.key)
+    assert all(not np.array_equal(new_keys[s], old_keys[s]) for s in range(SEEDS))  # the key moves on
     # Every episode stands at the start of its level of the new pool.
     ids, starts = np.asarray(moved.rollout.env_state.level_id), np.asarray(levels.start)
     for s in range(SEEDS):
         np.testing.assert_array_equal(np.asarray(moved.rollout.env_state.pose)[s], starts[s][ids[s]])
-    assert tree_equal(move(moved, jnp.int32(3)), moved)  # already there: unchanged
+    already = moved._replace(curriculum=started.curriculum)  # counts of a sample under way
+    assert tree_equal(move(already, jnp.int32(3)), already)  # already there: unchanged
     # Seed 0 already in stage 3, seed 1 not: seed 0 stays, seed 1 moves as it did beside a moving seed 0.
     mixed = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[:1], b[1:]]), moved, started)
     again = move(mixed, jnp.int32(3))
@@ -1121,8 +1124,8 @@ def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tmp_path, capsys)
     assert [r["stage"] for r in rows if int(r["update"]) > start] == ["3"] * (2 * SEEDS)
     with (run / train.STAGES_FILE).open() as f:
         history = list(csv.DictReader(f))
-    assert [(r["seed"], r["update"], r["from_stage"], r["to_stage"]) for r in history] == [
-        ("0", str(start), "1", "3"), ("1", str(start), "1", "3")]
+    assert [(r["seed"], r["update"], r["env_steps"], r["from_stage"], r["to_stage"]) for r in history] == [
+        ("0", str(start), str(start * 256), "1", "3"), ("1", str(start), str(start * 256), "1", "3")]
     cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
     assert cfg.init_stage == 3
     prog = trainer.make_program(validate(cfg, jax.device_count()))

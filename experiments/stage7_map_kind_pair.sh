@@ -19,8 +19,9 @@
 # (DOCS defaults to docs; the two runs' training figures go to the first one's training/, the success
 # per checkpoint to checkpoints.png in each). Refuses to start if any of them exists (nothing is
 # overwritten); a stopped training is continued by hand with resume=runs/<name>. Extra arguments go to
-# both trainings (init_stage=7 moves a run that stays in stage 6 on to stage 7 at its start; until
-# 2026-12-21, curriculum.advance_success=0.4 did it at the next curriculum decision).
+# both trainings (init_stage=7 moves a run that stays in stage 6 on to stage 7 at its start, and
+# restarts one already in stage 7 within it, the mixed run then on mixed levels from its first update;
+# until 2026-12-21, curriculum.advance_success=0.4 did the first at the next curriculum decision).
 # Until 2026-12-21 the default-table run was a resumed copy of the source (its 3 latest checkpoints
 # kept) and only the final checkpoints were evaluated.
 set -euo pipefail

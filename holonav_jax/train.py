@@ -543,13 +543,11 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
         source_store.close()
     state = trainer.adopt_numbers(prog, restored)
     moves = []
-    if cfg.init_stage:
+    if cfg.init_stage:  # every seed, those already in the stage too (their pool from this config's table)
         before = np.asarray(jax.device_get(state.env_params.stage))
         moves = [{"seed": cfg.seed + s, "update": step, "env_steps": step * cfg.steps_per_update,
-                  "from_stage": int(stage), "to_stage": cfg.init_stage}
-                 for s, stage in enumerate(before) if stage != cfg.init_stage]
-        if moves:  # (seeds already there would come back unchanged: nothing to compile)
-            state = trainer.make_stage_move(prog, state)(state, np.int32(cfg.init_stage))
+                  "from_stage": int(stage), "to_stage": cfg.init_stage} for s, stage in enumerate(before)]
+        state = trainer.make_stage_move(prog, state)(state, np.int32(cfg.init_stage))
     cfg = dataclasses.replace(cfg, init_from=str(source / CHECKPOINT_DIR / str(step)))
     if primary:
         run_dir.mkdir(parents=True)
@@ -557,15 +555,16 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
         for name in (METRICS_FILE, STAGES_FILE):  # `CsvLog` then drops the rows past the checkpoint
             if (source / name).is_file():
                 shutil.copyfile(source / name, run_dir / name)
-        CsvLog(run_dir / STAGES_FILE, STAGE_COLUMNS, keep_until_update=step).append(moves)
+        switches = [m for m in moves if m["from_stage"] != m["to_stage"]]  # a restart in place is no switch
+        CsvLog(run_dir / STAGES_FILE, STAGE_COLUMNS, keep_until_update=step).append(switches)
     print(f"[train] {run_dir}: started from {cfg.init_from} (update {step}, "
           f"{step * cfg.steps_per_update:,} steps per seed); settings changed: {', '.join(changed) or 'none'}",
           flush=True)
     if cfg.init_stage:
-        moved = ", ".join(f"seed {m['seed']} from stage {m['from_stage']}" for m in moves)
-        print(f"[train] init_stage={cfg.init_stage}: "
-              + (f"moved {moved} (pool rebuilt, episodes restarted)" if moves else "already in that stage"),
-              flush=True)
+        moved = ", ".join(f"seed {m['seed']} {'within' if m['from_stage'] == m['to_stage'] else 'from'} stage "
+                          f"{m['from_stage']}" for m in moves)
+        print(f"[train] init_stage={cfg.init_stage}: moved {moved} (pool rebuilt for stage {cfg.init_stage}, "
+              "episodes restarted)", flush=True)
     return state, cfg
 
 

@@ -98,8 +98,9 @@ class TrainConfig:
     # stage goes on unless init_stage moves it.
     init_from: str = ""
     # With init_from: the stage the new run starts in, moved there at its start as a curriculum switch
-    # moves a run (the level pool rebuilt for it, every episode restarted, the curriculum's sample begun
-    # anew); 0 (the default) goes on in the checkpoint's stage.
+    # moves a run (the level pool rebuilt for it from this config's stage table, every episode restarted,
+    # the curriculum's sample begun anew; a seed already in it too); 0 (the default) goes on in the
+    # checkpoint's stage and pool.
     init_stage: int = 0
     preset: str = "cpu"  # "cpu" or "gpu": the defaults of `network` and `num_envs` (see PRESETS)
     progress: str = "auto"  # "auto" (a bar on a terminal), "bar" or "log"

@@ -268,17 +268,17 @@ def _restart_switched(prog: Program, ts: TrainState, switched: jax.Array, restar
 
 
 def move_to_stage(prog: Program, ts: TrainState, stage: jax.Array) -> TrainState:
-    """`ts` (stacked over seeds, inside shard_map) with every seed that is not in `stage` moved there as a
-    curriculum switch moves it: the whole level pool rebuilt for `stage`, every episode restarted, the
-    curriculum's sample begun anew. Parameters, optimizer and update count stay; seeds already in `stage`
-    are returned unchanged."""
-    switched = ts.env_params.stage != stage
-    target = jnp.broadcast_to(stage, switched.shape).astype(jnp.int32)
+    """`ts` (stacked over seeds, inside shard_map) with every seed moved to `stage` as a curriculum
+    switch moves it: the whole level pool rebuilt for `stage` from the state's stage table and map
+    settings, every episode restarted, the curriculum's sample begun anew. A seed already in `stage` is
+    moved too, so numbers that `adopt_numbers` changed (a stage's map kind, say) make its levels at once
+    rather than as `curriculum.refresh_levels` renews them. Parameters, optimizer and update count stay."""
+    every = jnp.ones(ts.env_params.stage.shape, bool)
+    target = jnp.broadcast_to(stage, every.shape).astype(jnp.int32)
     moved, restart_keys = _over_seeds(lambda s, k, sw, st: renew_pool(prog, s, k, sw, st))(
-        ts, ts.key, switched, target)  # ts.key: the refresh's key, unused where the pool is rebuilt
-    moved = _restart_switched(prog, moved, switched, restart_keys)
-    moved = moved._replace(curriculum=jax.tree_util.tree_map(jnp.zeros_like, moved.curriculum))
-    return _per_seed_where(switched, moved, ts)
+        ts, ts.key, every, target)  # ts.key: the refresh's key, unused where the pool is rebuilt
+    moved = _restart_switched(prog, moved, every, restart_keys)
+    return moved._replace(curriculum=jax.tree_util.tree_map(jnp.zeros_like, moved.curriculum))
 
 
 def make_stage_move(prog: Program, example: TrainState):

@@ -106,11 +106,12 @@ def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_progr
     assert np.all(np.asarray(after.env_params.pool.levels.stage)[0] == 3)
 
 
-def test_a_move_to_another_stage_is_a_stage_switch_of_every_seed_not_there(tiny_program):
-    """`trainer.move_to_stage` (what `init_stage=` does at an init_from start): each seed outside the
-    stage gets the whole pool rebuilt for it, every episode restarted with zero carries and an armed
-    sample, the curriculum's counts emptied; parameters, optimizer and update count stay bit for bit. A
-    seed already in the stage is returned as it was, and a seed's move does not depend on the others'."""
+def test_a_move_to_a_stage_is_a_stage_switch_of_every_seed(tiny_program):
+    """`trainer.move_to_stage` (what `init_stage=` does at an init_from start): each seed gets the whole
+    pool rebuilt for the stage, every episode restarted with zero carries and an armed sample, the
+    curriculum's counts emptied; parameters, optimizer and update count stay bit for bit. A seed already
+    in the stage is moved within it, its new pool drawn from the state's stage table as it is now, and a
+    seed's move does not depend on the others'."""
     prog, _, _, (trained, _) = tiny_program
     move = trainer.make_stage_move(prog, trained)
     started = trained._replace(curriculum=trained.curriculum._replace(
@@ -134,12 +135,25 @@ def test_a_move_to_another_stage_is_a_stage_switch_of_every_seed_not_there(tiny_
     ids, starts = np.asarray(moved.rollout.env_state.level_id), np.asarray(levels.start)
     for s in range(SEEDS):
         np.testing.assert_array_equal(np.asarray(moved.rollout.env_state.pose)[s], starts[s][ids[s]])
-    already = moved._replace(curriculum=started.curriculum)  # counts of a sample under way
-    assert tree_equal(move(already, jnp.int32(3)), already)  # already there: unchanged
-    # Seed 0 already in stage 3, seed 1 not: seed 0 stays, seed 1 moves as it did beside a moving seed 0.
-    mixed = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[:1], b[1:]]), moved, started)
+    # Already in stage 3, with stage 3's unknown obstacles taken out of the table (as adopt_numbers puts a
+    # changed config's table in): the pool is drawn anew from that table, every level without them.
+    assert np.any(np.asarray(levels.occupied) != np.asarray(levels.known))  # the default table's unknown ones
+    stages = moved.env_params.stages
+    emptied = moved._replace(curriculum=started.curriculum, env_params=moved.env_params._replace(
+        stages=stages._replace(unknown_static=stages.unknown_static.at[:, 2].set(0))))
+    within = move(emptied, jnp.int32(3))
+    np.testing.assert_array_equal(np.asarray(within.env_params.stage), [3, 3])
+    np.testing.assert_array_equal(np.asarray(within.env_params.pool.levels.occupied),
+                                  np.asarray(within.env_params.pool.levels.known))
+    assert np.all(np.asarray(within.env_params.pool.levels.valid))
+    assert np.all(np.asarray(within.rollout.start)) and np.all(np.asarray(within.rollout.env_state.step) == 0)
+    assert not np.any(np.asarray(within.curriculum.episodes))
+    for kept in ("params", "opt_state", "update", "hyper"):
+        assert tree_equal(getattr(within, kept), getattr(emptied, kept)), kept
+    # Seed 0 already in stage 3, seed 1 not: each moves as it did beside the other seed's own move.
+    mixed = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[:1], b[1:]]), emptied, started)
     again = move(mixed, jnp.int32(3))
-    assert tree_equal(_seed(again, 0), _seed(moved, 0)) and tree_equal(_seed(again, 1), _seed(moved, 1))
+    assert tree_equal(_seed(again, 0), _seed(within, 0)) and tree_equal(_seed(again, 1), _seed(moved, 1))
 
 
 # Every number the training state holds, changed: PPO, optimizer, curriculum, reward (its switches too),
@@ -1108,7 +1122,8 @@ def test_init_from_trains_with_the_new_numbers(cli_runs, tmp_path, capsys):
 def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tmp_path, capsys):
     """`init_from=... init_stage=3`: the new run's first checkpoint and every update it trains are in
     stage 3, its stage history records the move of each seed at the checkpoint's update, its config the
-    setting; a later init_from from it does not move again unless asked."""
+    setting; a later init_from from it does not move again unless asked, and asked to move within stage 3
+    on a changed table, gets that table's levels at once."""
     from holonav_jax import checkpoint
     root, _ = cli_runs
     source = root / "straight"
@@ -1135,7 +1150,22 @@ def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tmp_path, capsys)
     store.close()
     assert np.all(np.asarray(first.env_params.stage) == 3)
     assert np.all(np.asarray(first.env_params.pool.levels.stage) == 3)
+    assert np.any(np.asarray(first.env_params.pool.levels.occupied) != np.asarray(first.env_params.pool.levels.known))
     assert train.resolve([f"init_from={run}", "name=next", f"runs_dir={tmp_path}"], 1)[0].init_stage == 0
+    # Moved again within stage 3, with stage 3's unknown obstacles taken out of the table: the pool is drawn
+    # from the new table at once, and the stage history records no switch.
+    assert train.main([f"init_from={run / 'checkpoints' / str(start)}", f"runs_dir={tmp_path}", "name=within",
+                       "init_stage=3", hold, "env.stages.unknown_static=[0,0,0,6,10,7,16]",
+                       f"total_steps={start * 256}"]) == 0
+    assert "init_stage=3: moved seed 0 within stage 3, seed 1 within stage 3" in capsys.readouterr().out
+    with (tmp_path / "within" / train.STAGES_FILE).open() as f:
+        assert [r["update"] for r in csv.DictReader(f)] == [str(start), str(start)]  # the first move's rows only
+    store = checkpoint.Store(tmp_path / "within" / "checkpoints", 3)
+    again = store.restore(start, abstract, trainer.state_shardings(prog, abstract))
+    store.close()
+    assert np.all(np.asarray(again.env_params.pool.levels.stage) == 3)
+    np.testing.assert_array_equal(np.asarray(again.env_params.pool.levels.occupied),
+                                  np.asarray(again.env_params.pool.levels.known))
 
 
 @pytest.mark.parametrize("args, key", [

@@ -6,7 +6,8 @@
 # then the start and every kept checkpoint of both runs are evaluated on the same episodes of the five
 # scenarios and of the 40 x 30 m office floor, and the script prints where the two runs part, each
 # run's success per checkpoint and its spread (one checkpoint's figure on the office floor can be far
-# from the run's level: docs/results_training.md), and the paired test of the two final checkpoints.
+# from the run's level: docs/results_training.md), the paired test of the two final checkpoints, and
+# the pair in one row (experiments/stage7_pairs_table.py sets several pairs side by side).
 #
 #   bash experiments/stage7_map_kind_pair.sh runs/a1_s1_v19            # 16 M steps, 150 episodes
 #   TOTAL_STEPS=12000000 EPISODES=50 DOCS=out bash experiments/stage7_map_kind_pair.sh runs/a6_s2_v19

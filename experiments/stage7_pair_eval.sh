@@ -4,8 +4,9 @@
 # the same episodes of the five scenarios and of the 40 x 30 m office floor; then where the two runs
 # part (compare_runs.py), each run's success per checkpoint with its spread over the checkpoints
 # (checkpoint_curve.py: a table and checkpoints.png in each folder), the final checkpoints paired
-# episode by episode (paired_eval.py), the office floor per start-goal pair (per_map.py) and the two
-# runs' training figures (in the first folder's training/).
+# episode by episode (paired_eval.py), the office floor per start-goal pair (per_map.py), the pair in
+# one row (stage7_pairs_table.py, the second run as the mixed one) and the two runs' training figures
+# (in the first folder's training/).
 #
 #   bash experiments/stage7_pair_eval.sh runs/a1_s0_8M/checkpoints/248 runs/a1_s0_8M_s7out \
 #       runs/a1_s0_8M_s7mix docs/eval_<...> docs/eval_office_40m_<...>      # EPISODES=150 by default
@@ -84,5 +85,9 @@ for folder in "$eval_scenarios" "$eval_office"; do  # the final checkpoints, epi
     --only "$folder/episodes.csv" "${finals[0]}" --only "$folder/episodes.csv" "${finals[1]}"
 done
 python experiments/per_map.py "$eval_office"
+# the pair in one row, as experiments/stage7_pairs_table.py sets several side by side (the second run is
+# the mixed one, named exactly)
+mixed_name=$(python -c "import re, sys; print(re.escape(sys.argv[1]))" "$(basename "$second_run")")
+python experiments/stage7_pairs_table.py --pair "$eval_scenarios" "$eval_office" --mixed "^${mixed_name}\$"
 python -m holonav_jax.plots "$first_run" "$second_run" --out "$eval_scenarios/training"
 echo "== $eval_scenarios and $eval_office (checkpoints.png in each; training/*.png, the runs' training figures)"

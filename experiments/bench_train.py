@@ -76,8 +76,8 @@ def _rollout_rate(prog, state, repeats: int) -> float:
     def per_device(ts):
         def one(s):
             ids = trainer._local_env_ids(cfg, jax.lax.axis_index(trainer.ENV_AXIS))
-            rs, _, value, _ = ppo.rollout(prog.env, prog.network, s.params, s.env_params, s.rollout, s.key, ids,
-                                          cfg.ppo, s.hyper.ppo)
+            rs, _, value, _ = ppo.rollout(prog.env, prog.network, s.params, s.hyper.network, s.env_params, s.rollout,
+                                          s.key, ids, cfg.ppo, s.hyper.ppo)
             return rs, jax.lax.pmean(value.mean(), trainer.ENV_AXIS)
         return jax.vmap(one)(ts)
 

@@ -280,7 +280,8 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
     """The planner `name` (a classic one, `runs/<name>[/checkpoints/<update>][@<seed>]`) as a Policy, with
     `env_for_agent(agent)` the evaluation's environment for an agent; a classic planner is cached per
     (name, environment), so its compiled rollout is reused. A run's network is restored from the named
-    checkpoint, by default its latest. UsageError if the run cannot be read, differs in the settings its
+    checkpoint, by default its latest; its context (`prepare`) is (parameters, `networks.NetworkHyper`
+    from the run's config.yaml: its input scale). UsageError if the run cannot be read, differs in the settings its
     policy depends on, or has no loadable checkpoint (of that update)."""
     import jax
     import jax.numpy as jnp
@@ -317,6 +318,7 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
     except checkpoint.CheckpointError as err:
         raise UsageError(f"planners: {name}: {err}") from None
     net_params = jax.tree_util.tree_map(lambda x: np.asarray(x)[seed_index], params)
+    net_hyper = networks.NetworkHyper.from_config(cfg.network)
     network = prog.network
     env = env_for_agent(cfg.agent)
     space = env.action_space(None)
@@ -326,11 +328,12 @@ def load_policy(name: str, env_for_agent: Callable[[int], Any]) -> Policy:
         return networks.initial_carry(cfg.network, (batch,)), jnp.ones(batch, bool)
 
     def act(ctx, st, obs, env_state, env_params):
-        carry, start = st
-        carry, mean, _, _ = network.apply(ctx, carry, obs, start)
+        (params, hyper), (carry, start) = ctx, st  # the context: the parameters and the network's numbers
+        carry, mean, _, _ = network.apply(params, carry, obs, start, hyper)
         return networks.to_command(mean, low, high), (carry, jnp.zeros_like(start))
 
-    return Policy(_run_label(run, cfg, seed_index, update), cfg.agent, lambda env, params: net_params, init, act)
+    return Policy(_run_label(run, cfg, seed_index, update), cfg.agent, lambda env, params: (net_params, net_hyper),
+                  init, act)
 
 
 # ------------------------------------------------------------------------------------------ episodes

@@ -9,9 +9,15 @@ agents: their planner features have different lengths.
 
 Actions are Gaussian in a normalised space (-1..1 covers the robot's limits, see `to_command`); the
 standard deviation is a state-independent learned parameter.
+
+The network's one number, the scale its distances are divided by, is an argument of the step and of `encode`
+(`NetworkHyper`, kept in the training state), not a module attribute, so that changing it does not
+recompile the training program.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import flax.linen as nn
 import jax
@@ -23,24 +29,37 @@ from holonav_jax.train_config import NetworkConfig
 LSTMCarry = tuple[jax.Array, jax.Array]  # (cell, hidden), each f32[..., lstm_size]
 
 
+class NetworkHyper(NamedTuple):
+    """The network's numbers as arrays (in the training state: changing one does not recompile)."""
+
+    distance_scale: jax.Array  # f32 m: rho and the plan length are divided by it before the network
+
+    @classmethod
+    def from_config(cls, cfg: NetworkConfig) -> "NetworkHyper":
+        return cls(distance_scale=jnp.asarray(cfg.distance_scale, jnp.float32))
+
+
 def preprocess(obs: jax.Array, agent: int, num_beams: int, num_waypoints: int, max_range: float,
-               distance_scale: float) -> tuple[jax.Array, jax.Array]:
+               distance_scale: float | jax.Array) -> tuple[jax.Array, jax.Array]:
     """(scan f32[..., num_beams] in 0..1, planner features f32[..., F]) from a raw observation.
 
     Every (rho, phi) point becomes (rho / distance_scale, cos phi, sin phi) so the bearing has no jump at
     +-pi; the plan length is divided by `distance_scale`.
     """
+    # Times the reciprocal, as XLA computes a division by a constant: the same bits as when the scale was
+    # compiled in.
+    per_metre = 1.0 / jnp.asarray(distance_scale, jnp.float32)
     parts, scan = [], None
     for name, idx in observations.layout(agent, num_beams, num_waypoints).items():
         block = obs[..., idx]
         if name == "scan":
             scan = block / max_range
         elif name == "plan_length":
-            parts.append(block / distance_scale)
+            parts.append(block * per_metre)
         else:
             pairs = block.reshape(*block.shape[:-1], -1, 2)
             rho, phi = pairs[..., 0], pairs[..., 1]
-            feats = jnp.stack([rho / distance_scale, jnp.cos(phi), jnp.sin(phi)], axis=-1)
+            feats = jnp.stack([rho * per_metre, jnp.cos(phi), jnp.sin(phi)], axis=-1)
             parts.append(feats.reshape(*block.shape[:-1], -1))
     return scan, jnp.concatenate(parts, axis=-1)
 
@@ -74,7 +93,9 @@ class ScanEncoder(nn.Module):
 
 
 class ActorCritic(nn.Module):
-    """One step of the recurrent policy; `encode` / `core` / `heads` let PPO batch the sequence."""
+    """One step of the recurrent policy; `encode` / `core` / `heads` let PPO batch the sequence. `hyper`
+    (`NetworkHyper`) is an argument of `encode` and of the whole step: the module reads its sizes from
+    `config`, never `config.distance_scale`."""
 
     config: NetworkConfig
     agent: int
@@ -95,10 +116,10 @@ class ActorCritic(nn.Module):
         self.critic_out = nn.Dense(1, kernel_init=nn.initializers.orthogonal(c.critic_init_scale))
         self.log_std = self.param("log_std", nn.initializers.constant(c.initial_log_std), (self.action_dim,))
 
-    def encode(self, obs: jax.Array) -> jax.Array:
+    def encode(self, obs: jax.Array, hyper: NetworkHyper) -> jax.Array:
         """f32[..., joint_features]: scan features joined with the planner features."""
         scan, rest = preprocess(obs, self.agent, self.num_beams, self.num_waypoints, self.max_range,
-                                self.config.distance_scale)
+                                hyper.distance_scale)
         return nn.relu(self.joint(jnp.concatenate([self.scan_encoder(scan), rest], axis=-1)))
 
     def core(self, carry: LSTMCarry, features: jax.Array, reset: jax.Array) -> tuple[LSTMCarry, jax.Array]:
@@ -112,9 +133,9 @@ class ActorCritic(nn.Module):
         value = self.critic_out(nn.relu(self.critic_hidden(hidden)))[..., 0]
         return mean, self.log_std, value
 
-    def __call__(self, carry: LSTMCarry, obs: jax.Array, reset: jax.Array):
+    def __call__(self, carry: LSTMCarry, obs: jax.Array, reset: jax.Array, hyper: NetworkHyper):
         """One step: (carry, action mean, log std, value)."""
-        carry, hidden = self.core(carry, self.encode(obs), reset)
+        carry, hidden = self.core(carry, self.encode(obs, hyper), reset)
         return (carry, *self.heads(hidden))
 
 

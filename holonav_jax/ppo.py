@@ -24,7 +24,7 @@ import optax
 
 from holonav_jax import networks
 from holonav_jax.env import EnvParams, EnvState, NavEnv
-from holonav_jax.networks import ActorCritic, LSTMCarry
+from holonav_jax.networks import ActorCritic, LSTMCarry, NetworkHyper
 from holonav_jax.rewards import TERMS
 from holonav_jax.train_config import PPOConfig
 
@@ -91,8 +91,8 @@ def initial_rollout_state(env: NavEnv, env_params: EnvParams, net_config, key: j
                         sample_armed=jnp.ones(env_ids.shape, bool), sampled=jnp.zeros(env_ids.shape, jnp.int32))
 
 
-def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvParams, state: RolloutState,
-            key: jax.Array, env_ids: jax.Array, cfg: PPOConfig, hp: PPOHyper,
+def rollout(env: NavEnv, network: ActorCritic, net_params: Any, net_hyper: NetworkHyper, env_params: EnvParams,
+            state: RolloutState, key: jax.Array, env_ids: jax.Array, cfg: PPOConfig, hp: PPOHyper,
             sample_quota: jax.Array | int = 1) -> tuple[RolloutState, Transition, jax.Array, dict[str, jax.Array]]:
     """T steps of every environment: (next state, transitions, V of the next observation, statistics).
 
@@ -106,7 +106,7 @@ def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvP
 
     def one_step(rs: RolloutState, step_key):
         keys = jax.vmap(jax.random.split)(env_keys(step_key, env_ids))  # [N, 2, key]
-        carry, mean, log_std, value = network.apply(net_params, rs.carry, rs.obs, rs.start)
+        carry, mean, log_std, value = network.apply(net_params, rs.carry, rs.obs, rs.start, net_hyper)
         noise = jax.vmap(lambda k: jax.random.normal(k, mean.shape[1:]))(keys[:, 0])
         action = mean + jnp.exp(log_std) * noise
         log_prob = networks.gaussian_log_prob(action, mean, log_std)
@@ -114,7 +114,8 @@ def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvP
         obs, env_state, reward, terminated, truncated, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
             keys[:, 1], rs.env_state, command, env_params)
         # Bootstrap a time-limit ending from the observation the episode ended on.
-        _, _, _, final_value = network.apply(net_params, carry, info["final_observation"], jnp.zeros(num_envs, bool))
+        _, _, _, final_value = network.apply(net_params, carry, info["final_observation"], jnp.zeros(num_envs, bool),
+                                             net_hyper)
         # The learner sees scaled rewards (values are in those units); the logged returns stay raw.
         reward = hp.reward_scale * reward + hp.gamma * jnp.where(truncated, final_value, 0.0)
         done = terminated | truncated
@@ -135,7 +136,7 @@ def rollout(env: NavEnv, network: ActorCritic, net_params: Any, env_params: EnvP
         return next_rs, (transition, stats)
 
     state, (transitions, stats) = jax.lax.scan(one_step, state, jax.random.split(key, cfg.rollout_steps))
-    _, _, _, last_value = network.apply(net_params, state.carry, state.obs, state.start)
+    _, _, _, last_value = network.apply(net_params, state.carry, state.obs, state.start, net_hyper)
     return state, transitions, last_value, jax.tree_util.tree_map(jnp.sum, stats)
 
 
@@ -156,9 +157,10 @@ def gae(rewards: jax.Array, values: jax.Array, dones: jax.Array, last_value: jax
     return advantages, advantages + values
 
 
-def sequence_forward(network: ActorCritic, net_params: Any, carry: LSTMCarry, obs: jax.Array, start: jax.Array):
+def sequence_forward(network: ActorCritic, net_params: Any, net_hyper: NetworkHyper, carry: LSTMCarry,
+                     obs: jax.Array, start: jax.Array):
     """Replay [T, B] observations through the policy: (action mean [T, B, 2], log std, values [T, B])."""
-    features = network.apply(net_params, obs, method=ActorCritic.encode)  # one big matrix product
+    features = network.apply(net_params, obs, net_hyper, method=ActorCritic.encode)  # one big matrix product
 
     def step(c, x):
         f, s = x
@@ -168,12 +170,12 @@ def sequence_forward(network: ActorCritic, net_params: Any, carry: LSTMCarry, ob
     return network.apply(net_params, hidden, method=ActorCritic.heads)
 
 
-def ppo_loss(network: ActorCritic, net_params: Any, carry: LSTMCarry, batch: Transition, advantages: jax.Array,
-             targets: jax.Array, hp: PPOHyper,
+def ppo_loss(network: ActorCritic, net_params: Any, net_hyper: NetworkHyper, carry: LSTMCarry, batch: Transition,
+             advantages: jax.Array, targets: jax.Array, hp: PPOHyper,
              axis_name: str | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Clipped-surrogate PPO loss of one minibatch of sequences, and its parts (advantages are
     normalised with the statistics of the whole minibatch, over every device of `axis_name`)."""
-    mean, log_std, value = sequence_forward(network, net_params, carry, batch.obs, batch.start)
+    mean, log_std, value = sequence_forward(network, net_params, net_hyper, carry, batch.obs, batch.start)
     log_prob = networks.gaussian_log_prob(batch.action, mean, log_std)
     log_ratio = log_prob - batch.log_prob
     ratio = jnp.exp(log_ratio)
@@ -220,9 +222,10 @@ def _per_device(tree: Any, axis_name: str) -> Any:
     return jax.lax.pvary(tree, axis_name)  # older jax: the same operation under its former name
 
 
-def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation, net_params: Any, opt_state: Any,
-                  initial_carry: LSTMCarry, transitions: Transition, advantages: jax.Array, targets: jax.Array,
-                  key: jax.Array, cfg: PPOConfig, hp: PPOHyper, axis_name: str | None = None):
+def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation, net_params: Any,
+                  net_hyper: NetworkHyper, opt_state: Any, initial_carry: LSTMCarry, transitions: Transition,
+                  advantages: jax.Array, targets: jax.Array, key: jax.Array, cfg: PPOConfig, hp: PPOHyper,
+                  axis_name: str | None = None):
     """`cfg.epochs` passes of minibatch updates: (params, optimizer state, mean loss parts and mean
     `grad_norm`, the global norm of the device-averaged gradient before clipping).
 
@@ -232,7 +235,7 @@ def update_epochs(network: ActorCritic, optimizer: optax.GradientTransformation,
     num_envs = transitions.reward.shape[1]
     per_batch = num_envs // cfg.num_minibatches
     members = jnp.arange(num_envs).reshape(per_batch, cfg.num_minibatches).T  # [M, B]: strided sets
-    grad_fn = jax.value_and_grad(lambda p, *a: ppo_loss(network, p, *a, hp, axis_name), has_aux=True)
+    grad_fn = jax.value_and_grad(lambda p, *a: ppo_loss(network, p, net_hyper, *a, hp, axis_name), has_aux=True)
 
     def minibatch_step(carry, idx):
         params, opt = carry

@@ -36,6 +36,7 @@ class Hyper(NamedTuple):
 
     ppo: ppo.PPOHyper
     curriculum: curriculum.CurriculumParams
+    network: networks.NetworkHyper
 
 
 class TrainState(NamedTuple):
@@ -89,7 +90,8 @@ def init_numbers(prog: Program) -> InitNumbers:
     cfg = prog.cfg
     env_params = prog.env.params_without_pool()._replace(pool_reserve=jnp.int32(cfg.pool_reserve()))
     hyper = Hyper(ppo=ppo.PPOHyper.from_config(cfg.ppo),
-                  curriculum=curriculum.CurriculumParams.from_config(cfg.curriculum))
+                  curriculum=curriculum.CurriculumParams.from_config(cfg.curriculum),
+                  network=networks.NetworkHyper.from_config(cfg.network))
     return InitNumbers(env_params=env_params, hyper=hyper, optimizer=prog.optimizer.init({}).hyperparams)
 
 
@@ -120,7 +122,8 @@ def init_seed(prog: Program, key: jax.Array, pool: level_pool.LevelPool, numbers
     _, k_net, k_env, key = _split_init_key(key)
     env_params = numbers.env_params._replace(stage=pool.levels.stage[0], pool=pool)
     rollout = ppo.initial_rollout_state(env, env_params, cfg.network, k_env, jnp.arange(cfg.num_envs))
-    params = prog.network.init(k_net, networks.initial_carry(cfg.network, (1,)), rollout.obs[:1], rollout.start[:1])
+    params = prog.network.init(k_net, networks.initial_carry(cfg.network, (1,)), rollout.obs[:1], rollout.start[:1],
+                               numbers.hyper.network)
     opt_state = prog.optimizer.init(params)._replace(hyperparams=numbers.optimizer)
     return TrainState(params=params, opt_state=opt_state, rollout=rollout, env_params=env_params,
                       curriculum=curriculum.initial_state(), hyper=numbers.hyper, key=key, update=jnp.int32(0))
@@ -147,12 +150,12 @@ def number_leaves(prog: Program, seeds: int) -> dict[str, jax.Array]:
 def adopt_numbers(prog: Program, state: TrainState) -> TrainState:
     """`state` (stacked over seeds, e.g. restored from another run's checkpoint) with `prog`'s config
     numbers in place of its own: the environment's numbers (stage table, rewards, robot limits, map and
-    crowd settings, episode length, plan settings, pool reserve), the PPO and curriculum numbers and the
-    optimizer's learning rate, gradient clip and epsilon. Everything learnt or drawn stays: parameters,
-    Adam moments and count, environments, LSTM carries, the stage, the level pool (its levels are
-    replaced by the new table and map settings only as `curriculum.refresh_levels` renews them, and all
-    at the next stage switch), the curriculum's sample, the random key and the update count. With the
-    config that wrote `state`, returns it unchanged."""
+    crowd settings, episode length, plan settings, pool reserve), the PPO and curriculum numbers, the
+    network's input scale and the optimizer's learning rate, gradient clip and epsilon. Everything learnt
+    or drawn stays: parameters, Adam moments and count, environments, LSTM carries, the stage, the level
+    pool (its levels are replaced by the new table and map settings only as `curriculum.refresh_levels`
+    renews them, and all at the next stage switch), the curriculum's sample, the random key and the update
+    count. With the config that wrote `state`, returns it unchanged."""
     numbers = _stacked_numbers(prog, state.update.shape[0])
     env_params = numbers.env_params._replace(stage=state.env_params.stage, pool=state.env_params.pool)
     opt_state = state.opt_state._replace(hyperparams=numbers.optimizer)
@@ -176,13 +179,13 @@ def update(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Arr
     env_ids = _local_env_ids(cfg, jax.lax.axis_index(ENV_AXIS))
 
     quota = curriculum.sample_quota(ts.hyper.curriculum, cfg.num_envs)
-    rollout, traj, last_value, stats = ppo.rollout(env, network, ts.params, ts.env_params, ts.rollout, k_roll,
-                                                   env_ids, cfg.ppo, ts.hyper.ppo, quota)
+    rollout, traj, last_value, stats = ppo.rollout(env, network, ts.params, ts.hyper.network, ts.env_params,
+                                                   ts.rollout, k_roll, env_ids, cfg.ppo, ts.hyper.ppo, quota)
     advantages, targets = ppo.gae(traj.reward, traj.value, traj.done, last_value, ts.hyper.ppo.gamma,
                                   ts.hyper.ppo.gae_lambda)
-    params, opt_state, losses = ppo.update_epochs(network, prog.optimizer, ts.params, ts.opt_state,
-                                                  ts.rollout.carry, traj, advantages, targets, k_epochs, cfg.ppo,
-                                                  ts.hyper.ppo, axis_name=ENV_AXIS)
+    params, opt_state, losses = ppo.update_epochs(network, prog.optimizer, ts.params, ts.hyper.network,
+                                                  ts.opt_state, ts.rollout.carry, traj, advantages, targets, k_epochs,
+                                                  cfg.ppo, ts.hyper.ppo, axis_name=ENV_AXIS)
     stats = jax.lax.psum(stats, ENV_AXIS)
 
     stage = ts.env_params.stage

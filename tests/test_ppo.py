@@ -54,9 +54,9 @@ class TinyNetwork(NamedTuple):
     cfg: NetworkConfig
     params: Any
     obs: jax.Array  # [9 steps, 3 environments, 36 beams + 104]
-    forward: Any  # jitted ppo.sequence_forward(net, params, carry, obs, start)
-    apply: Any  # jitted net.apply(params, carry, obs, start)
-    loss: Any  # jitted ppo.ppo_loss(net, params, carry, batch, advantages, targets, hyper)
+    forward: Any  # jitted ppo.sequence_forward(net, params, <cfg's numbers>, carry, obs, start)
+    apply: Any  # jitted net.apply(params, carry, obs, start, <cfg's numbers>)
+    loss: Any  # jitted ppo.ppo_loss(net, params, <cfg's numbers>, carry, batch, advantages, targets, hyper)
 
 
 @pytest.fixture(scope="module")
@@ -67,10 +67,13 @@ def network() -> TinyNetwork:
     env_cfg = EnvConfig().replace(agent=1, num_beams=36)
     net = networks.make_network(cfg, env_cfg)
     obs = jnp.abs(jax.random.normal(jax.random.PRNGKey(0), (9, 3, 36 + 104)))
-    params = jax.jit(net.init)(jax.random.PRNGKey(1), networks.initial_carry(cfg, (3,)), obs[0], jnp.zeros(3, bool))
-    forward = jax.jit(lambda p, c, o, s: ppo.sequence_forward(net, p, c, o, s))
-    loss = jax.jit(lambda p, c, b, a, t, h: ppo.ppo_loss(net, p, c, b, a, t, h))
-    return TinyNetwork(net, cfg, params, obs, forward, jax.jit(net.apply), loss)
+    numbers = networks.NetworkHyper.from_config(cfg)
+    params = jax.jit(net.init)(jax.random.PRNGKey(1), networks.initial_carry(cfg, (3,)), obs[0], jnp.zeros(3, bool),
+                               numbers)
+    forward = jax.jit(lambda p, c, o, s: ppo.sequence_forward(net, p, numbers, c, o, s))
+    loss = jax.jit(lambda p, c, b, a, t, h: ppo.ppo_loss(net, p, numbers, c, b, a, t, h))
+    return TinyNetwork(net, cfg, params, obs, forward, jax.jit(lambda p, c, o, s: net.apply(p, c, o, s, numbers)),
+                       loss)
 
 
 def test_lstm_carry_is_reset_at_episode_starts(network):
@@ -163,6 +166,7 @@ class TinyRollout(NamedTuple):
     ids: jax.Array
     state: ppo.RolloutState
     params: Any
+    numbers: networks.NetworkHyper  # the network's numbers (its input scale), from its config
     run: Any  # jitted (state, hyper, sample quota) -> ppo.rollout's outputs, key PRNGKey(2)
 
 
@@ -181,11 +185,12 @@ def tiny_rollout() -> TinyRollout:
     # Jitted: run eagerly, every operation of the reset would be compiled on its own.
     state = jax.jit(lambda ep, key: ppo.initial_rollout_state(env, ep, net_cfg, key, ids))(env_params,
                                                                                          jax.random.PRNGKey(0))
-    params = jax.jit(net.init)(jax.random.PRNGKey(1), state.carry, state.obs, state.start)
+    numbers = networks.NetworkHyper.from_config(net_cfg)
+    params = jax.jit(net.init)(jax.random.PRNGKey(1), state.carry, state.obs, state.start, numbers)
     cfg = PPOConfig(rollout_steps=ROLLOUT_STEPS)
-    run = jax.jit(lambda p, ep, st, hp, quota: ppo.rollout(env, net, p, ep, st, jax.random.PRNGKey(2), ids, cfg,
-                                                           hp, quota))
-    return TinyRollout(env, env_params, net, ids, state, params,
+    run = jax.jit(lambda p, ep, st, hp, quota: ppo.rollout(env, net, p, numbers, ep, st, jax.random.PRNGKey(2), ids,
+                                                           cfg, hp, quota))
+    return TinyRollout(env, env_params, net, ids, state, params, numbers,
                        lambda st, hp, quota=1: run(params, env_params, st, hp, jnp.int32(quota)))
 
 
@@ -209,7 +214,7 @@ def test_truncated_steps_are_bootstrapped_from_the_final_observation_and_termina
     gamma * V(final observation), V taken with the LSTM carry after that step (not before it, and not
     reset); an ending by collision or goal adds nothing. Environment 0 starts inside the border wall's
     robot radius, so its first episode ends in a collision at once."""
-    env, env_params, net, ids, state, params, _ = tiny_rollout
+    env, env_params, net, ids, state, params, numbers, _ = tiny_rollout
     hp = _hyper(reward_scale=0.5)
     gamma = float(hp.gamma)
     state = state._replace(env_state=state.env_state._replace(pose=state.env_state.pose.at[0, 0].set(0.15)))
@@ -217,7 +222,7 @@ def test_truncated_steps_are_bootstrapped_from_the_final_observation_and_termina
     space = env.action_space(env_params)
     low, high = jnp.asarray(space.low), jnp.asarray(space.high)
     step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
-    apply = jax.jit(net.apply)
+    apply = jax.jit(lambda p, c, o, s: net.apply(p, c, o, s, numbers))
     rs, want, kinds = state, [], []
     for step_key in jax.random.split(jax.random.PRNGKey(2), ROLLOUT_STEPS):
         keys = jax.vmap(jax.random.split)(ppo.env_keys(step_key, ids))

@@ -157,7 +157,7 @@ def test_a_move_to_a_stage_is_a_stage_switch_of_every_seed(tiny_program):
 
 
 # Every number the training state holds, changed: PPO, optimizer, curriculum, reward (its switches too),
-# robot, episode, plan, the stage table, the map generator and the crowd.
+# robot, episode, plan, the stage table, the map generator, the crowd and the network's input scale.
 OTHER_NUMBERS = [
     "ppo.learning_rate=1e-3", "ppo.adam_eps=1e-6", "ppo.max_grad_norm=0.7", "ppo.gamma=0.95", "ppo.gae_lambda=0.9",
     "ppo.clip_epsilon=0.3", "ppo.entropy_coef=0.01", "ppo.value_coef=0.5", "ppo.reward_scale=0.5",
@@ -184,7 +184,7 @@ OTHER_NUMBERS = [
     "env.crowd.radius_min=0.25", "env.crowd.radius_max=0.35", "env.crowd.relaxation_time=0.6",
     "env.crowd.agent_strength=2.5", "env.crowd.agent_range=0.35", "env.crowd.wall_strength=3.5",
     "env.crowd.wall_range=0.25", "env.crowd.target_tolerance=0.35", "env.crowd.stuck_steps=80",
-    "env.crowd.robot_clearance=1.2"]
+    "env.crowd.robot_clearance=1.2", "network.distance_scale=20.0"]
 # Each of these number leaves changes (the episode length changes the pool reserve too); `eval_mode` is set
 # by the evaluation, not by a config.
 NOT_A_CONFIG_NUMBER = {".env_params.eval_mode"}
@@ -193,10 +193,9 @@ NOT_A_CONFIG_NUMBER = {".env_params.eval_mode"}
 NOT_IN_THE_CHUNK = ["seed=4", "env.pool_seed=3", "network.initial_log_std=-1.0", "network.actor_init_scale=0.02",
                     "network.critic_init_scale=0.5", "total_steps=99999", "checkpoint_every=3", "keep_checkpoints=2",
                     "progress=log", "name=other", "runs_dir=elsewhere"]
-# Every other setting is compiled into the program, so changing it recompiles: array shapes and loop
-# lengths, and the one number the program closes over, the network's input scale (a trained policy is tied
-# to it as to its sizes). Listed so that a new setting must be put in one of the classes: a number a user
-# sweeps belongs in the state (OTHER_NUMBERS).
+# Every other setting is compiled into the program, so changing it recompiles: array shapes, loop lengths and
+# switches of the program's structure. Listed so that a new setting must be put in one of the classes: a
+# number belongs in the state (OTHER_NUMBERS).
 SHAPES_AND_STRUCTURE = {
     "agent", "env.agent", "env.stage", "preset", "resume", "init_from", "init_stage", "num_seeds", "num_envs",
     "updates_per_chunk",
@@ -208,12 +207,11 @@ SHAPES_AND_STRUCTURE = {
     "env.crowd.max_dynamic", "env.robot.clearance_range",
     "env.plan.max_points", "env.plan.num_waypoints", "env.plan.waypoint_spacing", "env.plan.search_window",
     "env.plan.search_behind", "env.plan.replan_cells_per_step"}
-CLOSED_OVER_NUMBERS = {"network.distance_scale"}
 
 
 def test_every_setting_is_a_number_of_the_state_or_named_as_compiled_in():
     keys = lambda args: {a.split("=", 1)[0] for a in args}  # noqa: E731
-    classes = [keys(OTHER_NUMBERS), keys(NOT_IN_THE_CHUNK), SHAPES_AND_STRUCTURE, CLOSED_OVER_NUMBERS]
+    classes = [keys(OTHER_NUMBERS), keys(NOT_IN_THE_CHUNK), SHAPES_AND_STRUCTURE]
     every = {key for key, _, _ in cli.describe(TrainConfig)}
     assert sum(map(len, classes)) == len(set().union(*classes))  # each setting in one class
     assert set().union(*classes) == every, (every - set().union(*classes), set().union(*classes) - every)
@@ -389,9 +387,9 @@ def test_an_update_hands_gae_its_own_discounts_and_replays_from_the_rollout_s_fi
         seen["gamma"], seen["lambda"] = gamma, lam
         return gae(rewards, values, dones, last_value, gamma, lam)
 
-    def recording_epochs(network, optimizer, params, opt_state, initial_carry, *args, **kwargs):
+    def recording_epochs(network, optimizer, params, net_hyper, opt_state, initial_carry, *args, **kwargs):
         seen["carry"] = initial_carry
-        return update_epochs(network, optimizer, params, opt_state, initial_carry, *args, **kwargs)
+        return update_epochs(network, optimizer, params, net_hyper, opt_state, initial_carry, *args, **kwargs)
 
     monkeypatch.setattr(ppo, "gae", recording_gae)
     monkeypatch.setattr(ppo, "update_epochs", recording_epochs)
@@ -570,7 +568,7 @@ def test_a_checkpoint_that_does_not_fit_names_its_arrays_before_restoring(tmp_pa
 
 # Numbers that joined the training state after checkpoints had been written (they were compiled in).
 NUMBERS_OLDER_CHECKPOINTS_LACK = ("env_params.map", "env_params.crowd", "env_params.robot.radius",
-                                  "hyper.ppo.normalize_advantages", "opt_state.hyperparams.adam_eps")
+                                  "hyper.ppo.normalize_advantages", "opt_state.hyperparams.adam_eps", "hyper.network")
 
 
 def test_a_checkpoint_written_before_numbers_joined_the_state_restores_with_the_configs(tiny_program, tmp_path):
@@ -603,7 +601,8 @@ def test_a_checkpoint_written_before_numbers_joined_the_state_restores_with_the_
     shardings = trainer.state_shardings(prog, abstract)
     lacking = trainer.number_leaves(prog, SEEDS)
     assert {"env_params.map.door_width", "env_params.crowd.stuck_steps", "hyper.ppo.normalize_advantages",
-            "opt_state.hyperparams.learning_rate", "env_params.stages.size"} <= lacking.keys()
+            "opt_state.hyperparams.learning_rate", "env_params.stages.size",
+            "hyper.network.distance_scale"} <= lacking.keys()
     assert not any(".pool." in name or name == "env_params.stage" for name in lacking)  # drawn, not configured
     assert tree_equal(store.restore(2, abstract, shardings, lacking), trained)
     with pytest.raises(checkpoint.CheckpointError, match="another structure"):
@@ -899,8 +898,9 @@ def test_seeds_in_one_program_train_independently(reference):
 
 
 def test_evaluation_loads_one_seeds_policy_from_the_latest_checkpoint(cli_runs, caplog):
-    """`evaluate.load_policy("runs/x@1")`: seed 1's network parameters, as a full restore of the run's
-    latest training state has them (a partial restore of the parameters alone), and its label; without
+    """`evaluate.load_policy("runs/x@1")`: seed 1's network parameters and numbers (its input scale), as a
+    full restore of the run's latest training state has them (a partial restore of the parameters alone,
+    the numbers from the run's config), and its label; without
     orbax's warning per array about TensorStore contexts (160 lines for one policy of the defaults)."""
     import logging
 
@@ -919,8 +919,9 @@ def test_evaluation_loads_one_seeds_policy_from_the_latest_checkpoint(cli_runs, 
     state = store.restore_latest(abstract, trainer.state_shardings(prog, abstract))
     store.close()
     assert int(np.asarray(state.update)[1]) == UPDATES
-    assert tree_equal(policy.prepare(None, None), _seed(state.params, 1))
-    assert not tree_equal(policy.prepare(None, None), _seed(state.params, 0))
+    weights, numbers = policy.prepare(None, None)  # the network's parameters and numbers (its input scale)
+    assert tree_equal(weights, _seed(state.params, 1)) and tree_equal(numbers, _seed(state.hyper.network, 1))
+    assert not tree_equal(weights, _seed(state.params, 0))
 
 
 def test_evaluation_loads_a_named_checkpoint_of_a_run(cli_runs, tmp_path, capsys):
@@ -945,9 +946,9 @@ def test_evaluation_loads_a_named_checkpoint_of_a_run(cli_runs, tmp_path, capsys
     state = store.restore(older, abstract, trainer.state_shardings(prog, abstract))
     store.close()
     assert int(np.asarray(state.update)[1]) == older
-    assert tree_equal(policy.prepare(None, None), _seed(state.params, 1))
+    assert tree_equal(policy.prepare(None, None)[0], _seed(state.params, 1))
     latest = evaluate.load_policy(f"{run}@1", env_for)
-    assert not tree_equal(policy.prepare(None, None), latest.prepare(None, None))
+    assert not tree_equal(policy.prepare(None, None)[0], latest.prepare(None, None)[0])
     missing = f"{run}/checkpoints/{UPDATES + 100}"
     with pytest.raises(cli.UsageError, match=f"no checkpoint {UPDATES + 100} in ") as refused:
         evaluate.check_planner(missing)
@@ -968,7 +969,7 @@ def test_an_evaluated_agent_drives_as_its_network_says(cli_runs):
     policy = evaluate.load_policy(f"{run}@1", lambda agent: evaluate.env_for(agent, 64))
     cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
     network = trainer.make_program(validate(cfg, jax.device_count())).network
-    weights = policy.prepare(None, None)
+    weights, numbers = policy.prepare(None, None)
     env = evaluate.env_for(1, 64)
     empty = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
                                goal_distance_min=5.0, goal_distance_max=7.0, num_maps=2, seed=1)
@@ -986,7 +987,7 @@ def test_an_evaluated_agent_drives_as_its_network_says(cli_runs):
     low, high = jnp.array([0.0, -2.0]), jnp.array([1.0, 2.0])
     np.testing.assert_allclose(start, state.pose)
     for t in range(horizon):
-        carry, mean, _, _ = apply(weights, carry, obs, first)
+        carry, mean, _, _ = apply(weights, carry, obs, first, numbers)
         command = low + (mean + 1.0) / 2.0 * (high - low)
         obs, state, *_ = step(jax.vmap(lambda k: jax.random.fold_in(k, t))(keys), state, command, params)
         first = jnp.zeros(episodes, bool)

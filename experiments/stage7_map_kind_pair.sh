@@ -13,10 +13,13 @@
 #   TOTAL_STEPS=12000000 EPISODES=50 DOCS=out bash experiments/stage7_map_kind_pair.sh runs/a6_s2_v19
 #   bash experiments/stage7_map_kind_pair.sh runs/a6_s0_8M/checkpoints/240 init_stage=7   # that checkpoint
 #   bash experiments/stage7_map_kind_pair.sh runs/a1_s0_8M init_stage=7   # a run in stage 6: stage 7 at once
+#   TAG=r1 bash experiments/stage7_map_kind_pair.sh runs/a1_s0_8M init_stage=7 init_stream=1   # a second training
 #
 # Writes runs/<run>_16M and runs/<run>_s7mixed with their .log files (the suffix follows TOTAL_STEPS, a
 # whole number of millions), and
 # $DOCS/eval_<M>M_stage7_map_kind_agent<K>_seed<S> and $DOCS/eval_office_40m_agent<K>_<M>M_stage7_map_kind_seed<S>
+# (with TAG=x set, every one of these names ends in _x: a second pair from the same run, trained with
+# init_stream=N so that it is another training and not a repeat, gets its own folders)
 # (DOCS defaults to docs; the two runs' training figures go to the first one's training/, the success
 # per checkpoint to checkpoints.png in each). Refuses to start if any of them exists (nothing is
 # overwritten); a stopped training is continued by hand with resume=runs/<name>. Extra arguments go to
@@ -50,6 +53,11 @@ docs=${DOCS:-docs}
 office=${OFFICE_MAP:-maps/office.yaml}
 checkpoint_every=${CHECKPOINT_EVERY:-4}
 keep_checkpoints=${KEEP_CHECKPOINTS:-20}
+tag=${TAG:+_$TAG}
+[[ "$tag" =~ ^[A-Za-z0-9_]*$ ]] || {
+  echo "stage7_map_kind_pair.sh: TAG=$TAG must be letters, digits and _ only (it ends the outputs' names)" >&2
+  exit 2
+}
 mixed_kinds="[0,2,0,1,0,1,2]"   # the default table's map kinds with stage 7 mixed (2) instead of outdoor (0)
 
 config="$source_run/config.yaml"
@@ -64,14 +72,14 @@ seed=$(sed -n 's/^seed: //p' "$config")
   exit 2
 }
 millions=$((steps / 1000000))
-default_run="${source_run}_${millions}M"
-mixed_run="${source_run}_s7mixed"
+default_run="${source_run}_${millions}M$tag"
+mixed_run="${source_run}_s7mixed$tag"
 [[ $millions -ge 1 && $((steps % 1000000)) -eq 0 ]] || {
   echo "stage7_map_kind_pair.sh: TOTAL_STEPS=$steps must be a whole number of millions (it names the outputs)" >&2
   exit 2
 }
-eval_scenarios="$docs/eval_${millions}M_stage7_map_kind_agent${agent}_seed${seed}"
-eval_office="$docs/eval_office_40m_agent${agent}_${millions}M_stage7_map_kind_seed${seed}"
+eval_scenarios="$docs/eval_${millions}M_stage7_map_kind_agent${agent}_seed${seed}$tag"
+eval_office="$docs/eval_office_40m_agent${agent}_${millions}M_stage7_map_kind_seed${seed}$tag"
 for path in "$default_run" "$mixed_run" "$default_run.log" "$mixed_run.log" "$eval_scenarios" "$eval_office"; do
   [[ ! -e "$path" ]] || { echo "stage7_map_kind_pair.sh: $path exists; nothing was started" >&2; exit 2; }
 done

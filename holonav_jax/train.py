@@ -14,7 +14,9 @@ given with it; a new `total_steps` is written to the run's config.yaml). `init_f
 `runs/<name>/checkpoints/<update>`) starts a new run, `name=` required, from that run's latest (or that)
 checkpoint with the source's config and the numbers given here: e.g. the same policy trained on from
 update 248 with another stage table; `init_stage=N` moves it to stage N at its start (as a curriculum
-switch would). The new folder begins with the source's metrics and stage history up to the checkpoint.
+switch would), `init_stream=N` trains on with another random stream than the checkpoint's own (a second
+training of the same setting from it). The new folder begins with the source's metrics and stage history
+up to the checkpoint.
 `--help` lists every key with its default. Bad input exits with status 2 and names the key.
 
 Multi-host: with `JAX_COORDINATOR_ADDRESS` set, `jax.distributed.initialize` runs first (the process
@@ -56,8 +58,8 @@ INIT_FROM_KEPT_KEYS = ("curriculum.start_stage", "ppo.anneal_learning_rate")
 # other optimizer steps per update would put it elsewhere (fewer epochs: the rate would already be 0).
 INIT_FROM_ANNEALED_KEYS = ("ppo.epochs", "ppo.num_minibatches")
 # Settings that are not part of what a run computes: left out of the "changed settings" a start reports.
-NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "init_stage", "progress", "total_steps",
-                     "checkpoint_every", "keep_checkpoints")  # init_stage: the start reports its own line
+NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "init_stage", "init_stream", "progress",
+                     "total_steps", "checkpoint_every", "keep_checkpoints")  # init_*: the start reports its own line
 METRICS_FILE, STAGES_FILE = "metrics.csv", "stage_history.csv"
 STAGE_COLUMNS = ["seed", "update", "env_steps", "from_stage", "to_stage"]
 LOCK_FILE = ".lock"  # held (flock) by the process training into the folder
@@ -156,7 +158,7 @@ def _resolve_init_from(pairs: dict[str, str]) -> tuple[TrainConfig, Path]:
     for key in ("env.agent", "env.stage"):
         if key in pairs:
             raise UsageError(f"{key}: cannot be given with init_from (set by the source run)")
-    base = dataclasses.replace(saved, resume="", init_stage=0)  # the source's own move is not this run's
+    base = dataclasses.replace(saved, resume="", init_stage=0, init_stream=0)  # the source's start is not this run's
     cfg = cli.parse(TrainConfig, [f"{k}={v}" for k, v in pairs.items()], defaults=base).with_env_resolved()
     before, after = _flatten(saved), _flatten(cfg)
     for key in INIT_FROM_KEPT_KEYS + (INIT_FROM_ANNEALED_KEYS if saved.ppo.anneal_learning_rate else ()):
@@ -541,7 +543,7 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
         return None
     finally:
         source_store.close()
-    state = trainer.adopt_numbers(prog, restored)
+    state = trainer.reseed(prog, trainer.adopt_numbers(prog, restored), cfg.init_stream)
     moves = []
     if cfg.init_stage:  # every seed, those already in the stage too (their pool from this config's table)
         before = np.asarray(jax.device_get(state.env_params.stage))
@@ -560,6 +562,9 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
     print(f"[train] {run_dir}: started from {cfg.init_from} (update {step}, "
           f"{step * cfg.steps_per_update:,} steps per seed); settings changed: {', '.join(changed) or 'none'}",
           flush=True)
+    if cfg.init_stream:
+        print(f"[train] init_stream={cfg.init_stream}: the checkpoint's random key folded with {cfg.init_stream} "
+              "(other rollouts, minibatches and levels from here on)", flush=True)
     if cfg.init_stage:
         moved = ", ".join(f"seed {m['seed']} {'within' if m['from_stage'] == m['to_stage'] else 'from'} stage "
                           f"{m['from_stage']}" for m in moves)

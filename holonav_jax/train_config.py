@@ -102,6 +102,10 @@ class TrainConfig:
     # the curriculum's sample begun anew; a seed already in it too); 0 (the default) goes on in the
     # checkpoint's stage and pool.
     init_stage: int = 0
+    # With init_from: the random stream the new run goes on with, its checkpoint's key folded with this
+    # number (0, the default: the checkpoint's own key, so an unchanged config trains on bit for bit as the
+    # source did). Two runs from one checkpoint with other streams are two trainings of the same setting.
+    init_stream: int = 0
     preset: str = "cpu"  # "cpu" or "gpu": the defaults of `network` and `num_envs` (see PRESETS)
     progress: str = "auto"  # "auto" (a bar on a terminal), "bar" or "log"
     network: NetworkConfig = NetworkConfig()
@@ -210,6 +214,10 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("init_stage", f"must be in 0..{NUM_STAGES} (0: the checkpoint's stage), got {cfg.init_stage}")
     if cfg.init_stage and not cfg.init_from:
         _fail("init_stage", "only with init_from (a new run starts in curriculum.start_stage)")
+    if not 0 <= cfg.init_stream < 2**32:
+        _fail("init_stream", f"must be in 0..{2**32 - 1} (0: the checkpoint's own key), got {cfg.init_stream}")
+    if cfg.init_stream and not cfg.init_from:
+        _fail("init_stream", "only with init_from (a new run's stream is its seed)")
     if not 1 <= c.start_stage <= NUM_STAGES:
         _fail("curriculum.start_stage", f"must be in 1..{NUM_STAGES}, got {c.start_stage}")
     if not 0 < c.advance_success <= 1:

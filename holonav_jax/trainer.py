@@ -167,6 +167,16 @@ def adopt_numbers(prog: Program, state: TrainState) -> TrainState:
     return jax.device_put(adopted, state_shardings(prog, adopted))
 
 
+def reseed(prog: Program, state: TrainState, stream: int) -> TrainState:
+    """`state` (stacked over seeds) with each seed's random key folded with `stream`, so that training on
+    from it draws other rollouts, minibatches and levels than the same state with its own key; everything
+    else unchanged. Stream 0 returns `state` as it is (its own key)."""
+    if not stream:
+        return state
+    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(state.key, jnp.uint32(stream))
+    return jax.device_put(state._replace(key=keys), state_shardings(prog, state))
+
+
 def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
 

@@ -43,6 +43,30 @@ def test_an_existing_output_is_refused_and_nothing_is_written(tmp_path):
     assert not (tmp_path / "runs" / "a6_s2_12M").exists()
 
 
+def test_a_tag_ends_every_output_name_and_a_bad_tag_is_refused(tmp_path):
+    """TAG=r1 (a second pair from the same run): the runs, logs and evaluation folders all end in _r1, so
+    the first pair's outputs do not stop it and its own existing ones do."""
+    run = tmp_path / "runs" / "a3_s2"
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text("agent: 3\nseed: 2\nnum_seeds: 1\ntotal_steps: 8000000\n")
+    for first in ("runs/a3_s2_12M", "runs/a3_s2_s7mixed", "docs/eval_12M_stage7_map_kind_agent3_seed2"):
+        (tmp_path / first).mkdir(parents=True)
+    env = {"TOTAL_STEPS": "12000000", "TAG": "r1"}
+    for output in ("runs/a3_s2_12M_r1", "runs/a3_s2_s7mixed_r1", "runs/a3_s2_12M_r1.log", "runs/a3_s2_s7mixed_r1.log",
+                   "docs/eval_12M_stage7_map_kind_agent3_seed2_r1",
+                   "docs/eval_office_40m_agent3_12M_stage7_map_kind_seed2_r1"):
+        (tmp_path / output).mkdir(parents=True)
+        before = _listing(tmp_path)
+        got = _run("runs/a3_s2", cwd=tmp_path, env_extra=env)
+        assert got.returncode == 2 and f"{output} exists; nothing was started" in got.stderr, got.stderr
+        assert _listing(tmp_path) == before
+        (tmp_path / output).rmdir()
+    got = _run("runs/a3_s2", cwd=tmp_path, env_extra=env)  # past the outputs' check (no jax on this PATH)
+    assert got.returncode == 2 and "exists" not in got.stderr and "cannot import jax" in got.stderr, got.stderr
+    got = _run("runs/a3_s2", cwd=tmp_path, env_extra={**env, "TAG": "r/1"})
+    assert got.returncode == 2 and "TAG=r/1 must be letters, digits and _ only" in got.stderr
+
+
 def test_an_existing_log_or_a_fraction_of_a_million_steps_is_refused(tmp_path):
     run = tmp_path / "runs" / "a1_s0"
     run.mkdir(parents=True)

@@ -197,8 +197,8 @@ NOT_IN_THE_CHUNK = ["seed=4", "env.pool_seed=3", "network.initial_log_std=-1.0",
 # switches of the program's structure. Listed so that a new setting must be put in one of the classes: a
 # number belongs in the state (OTHER_NUMBERS).
 SHAPES_AND_STRUCTURE = {
-    "agent", "env.agent", "env.stage", "preset", "resume", "init_from", "init_stage", "num_seeds", "num_envs",
-    "updates_per_chunk",
+    "agent", "env.agent", "env.stage", "preset", "resume", "init_from", "init_stage", "init_stream", "num_seeds",
+    "num_envs", "updates_per_chunk",
     "network.scan_groups", "network.scan_channels", "network.scan_features", "network.scan_encoder",
     "network.joint_features", "network.lstm_size", "network.head_size", "ppo.rollout_steps", "ppo.epochs",
     "ppo.num_minibatches", "ppo.anneal_learning_rate", "curriculum.refresh_levels", "env.pool_size",
@@ -653,6 +653,7 @@ def test_pool_reserve_must_fit_the_pool():
     (["name=a/b"], "name: must be a folder name"),
     (["name=.."], "name: "),
     (["init_stage=3"], "init_stage: only with init_from"),
+    (["init_stream=3"], "init_stream: only with init_from"),
 ])
 def test_bad_cli_input_exits_2_naming_the_key(args, key, tmp_path, capsys):
     assert train.main([*args, f"runs_dir={tmp_path}"]) == 2
@@ -1169,6 +1170,44 @@ def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tmp_path, capsys)
                                   np.asarray(again.env_params.pool.levels.known))
 
 
+def test_init_stream_trains_the_same_start_on_with_another_random_stream(cli_runs, reference, tmp_path, capsys):
+    """`init_from=... init_stream=5`: the new run starts from the checkpoint's parameters, optimizer and
+    environments with each seed's key folded with 5 (jax.random.fold_in, the oracle), keeps the source's
+    rows up to the checkpoint and trains on differently from the source (which `init_stream=0`, the default,
+    repeats bit for bit: the test above); its config records the stream, which a later init_from from it
+    does not inherit."""
+    from holonav_jax import checkpoint
+    root, _ = cli_runs
+    source = root / "straight"
+    start = _saved(source)[-2]
+    assert train.main([f"init_from={source / 'checkpoints' / str(start)}", f"runs_dir={tmp_path}", "name=other",
+                       "init_stream=5", f"total_steps={(start + 2) * 256}"]) == 0
+    out = capsys.readouterr().out
+    assert "init_stream=5: the checkpoint's random key folded with 5" in out and "settings changed: none" in out
+    run = tmp_path / "other"
+    rows = _without_timing(read_metrics(run))
+    assert rows[:start * SEEDS] == [r for r in reference if int(r["update"]) <= start]
+    later, reference_later = rows[start * SEEDS:], [r for r in reference if start < int(r["update"]) <= start + 2]
+    assert [(r["seed"], r["update"]) for r in later] == [(r["seed"], r["update"]) for r in reference_later]
+    assert all(a != b for a, b in zip(later, reference_later))  # every seed's every update trained otherwise
+    cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
+    assert cfg.init_stream == 5
+    prog = trainer.make_program(validate(cfg, jax.device_count()))
+    abstract = jax.eval_shape(trainer.make_init(prog), jax.vmap(jax.random.PRNGKey)(np.arange(SEEDS)))
+    shardings = trainer.state_shardings(prog, abstract)
+    stores = [checkpoint.Store(folder / "checkpoints", 3) for folder in (source, run)]
+    at_source, at_start = stores[0].restore(start, abstract, shardings), stores[1].restore(start, abstract, shardings)
+    for store in stores:
+        store.close()
+    expected_keys = [np.asarray(jax.random.fold_in(k, 5)) for k in np.asarray(at_source.key)]
+    np.testing.assert_array_equal(np.asarray(at_start.key), np.stack(expected_keys))
+    assert np.all(np.asarray(at_start.key) != np.asarray(at_source.key))
+    same = at_start._replace(key=at_source.key)
+    for a, b in zip(jax.tree_util.tree_leaves(same), jax.tree_util.tree_leaves(at_source)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert train.resolve([f"init_from={run}", "name=next", f"runs_dir={tmp_path}"], 1)[0].init_stream == 0
+
+
 @pytest.mark.parametrize("args, key", [
     (["name=wider", "num_envs=32"], "num_envs"),  # a shape: the checkpoint does not fit
     (["name=seeded", "seed=3"], "seed"),
@@ -1178,6 +1217,7 @@ def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tmp_path, capsys)
     (["name=later", "curriculum.start_stage=3"], "curriculum.start_stage: cannot change with init_from"),
     (["name=annealed", "ppo.anneal_learning_rate=true"], "ppo.anneal_learning_rate: cannot change with init_from"),
     (["name=beyond", "init_stage=8"], "init_stage: must be in 0..7"),
+    (["name=negative", "init_stream=-1"], "init_stream: must be in 0..4294967295"),
     (["name=moved", "curriculum.start_stage=3"], "init_stage= moves it"),
 ])
 def test_init_from_bad_input_exits_2_naming_the_key_and_creates_nothing(cli_runs, tmp_path, capsys, args, key):

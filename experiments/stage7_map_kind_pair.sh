@@ -18,8 +18,8 @@
 # Writes runs/<run>_16M and runs/<run>_s7mixed with their .log files (the suffix follows TOTAL_STEPS, a
 # whole number of millions), and
 # $DOCS/eval_<M>M_stage7_map_kind_agent<K>_seed<S> and $DOCS/eval_office_40m_agent<K>_<M>M_stage7_map_kind_seed<S>
-# (with TAG=x set, every one of these names ends in _x: a second pair from the same run, trained with
-# init_stream=N so that it is another training and not a repeat, gets its own folders)
+# (with TAG=x set, each of these names takes _x, before .log for the logs: a second pair from the same
+# run, trained with init_stream=N so that it is another training and not a repeat, gets its own folders)
 # (DOCS defaults to docs; the two runs' training figures go to the first one's training/, the success
 # per checkpoint to checkpoints.png in each). Refuses to start if any of them exists (nothing is
 # overwritten); a stopped training is continued by hand with resume=runs/<name>. Extra arguments go to
@@ -100,6 +100,10 @@ fi
 
 [[ -f "$office" ]] || python experiments/office_map.py "$office"
 
+if [[ -n "$tag" && " $* " != *" init_stream="* ]]; then
+  echo "stage7_map_kind_pair.sh: note: TAG=$TAG without init_stream=N: unless other settings differ, the two" \
+    "trainings repeat an untagged pair's from this checkpoint bit for bit" >&2
+fi
 echo "== $source_run (agent $agent, seed $seed, update $start) -> $default_run (default table), $mixed_run (stage 7 mixed)"
 python -m holonav_jax.train init_from="$source_run/checkpoints/$start" name="$(basename "$default_run")" \
   runs_dir="$(dirname "$default_run")" total_steps="$steps" checkpoint_every="$checkpoint_every" \

@@ -105,6 +105,7 @@ class TrainConfig:
     # With init_from: the random stream the new run goes on with, its checkpoint's key folded with this
     # number (0, the default: the checkpoint's own key, so an unchanged config trains on bit for bit as the
     # source did). Two runs from one checkpoint with other streams are two trainings of the same setting.
+    # Folded once, at the start (before init_stage's move); a resume goes on with the checkpointed key.
     init_stream: int = 0
     preset: str = "cpu"  # "cpu" or "gpu": the defaults of `network` and `num_envs` (see PRESETS)
     progress: str = "auto"  # "auto" (a bar on a terminal), "bar" or "log"

@@ -29,11 +29,14 @@ def pytest_configure(config):
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs",
                       float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
-    # Start JAX's backend now, with the environment's XLA_FLAGS: `train.main` (called in-process by tests
-    # of bad input) sets a device count for the cores before it fails, and a backend first started then
-    # would give this process 2 CPU devices, so the in-process reference runs would no longer match the
-    # 1-device CLI runs (seen with `-n 0 -k "bad_cli_input or same_numbers"`).
-    jax.devices()
+    # Start JAX's backend now, with the environment's XLA_FLAGS, in each process that runs tests:
+    # `train.main` (called in-process by tests of bad input) sets a device count for the cores before it
+    # fails, and a backend first started then would give this process several CPU devices, so the
+    # in-process reference runs would no longer match the 1-device CLI runs (seen with
+    # `-n 0 -k "bad_cli_input or same_numbers"`). Not in pytest-xdist's controller, which runs no test (on
+    # a GPU it would hold the memory the workers need).
+    if os.environ.get("PYTEST_XDIST_WORKER") or not config.getoption("numprocesses", default=None):
+        jax.devices()
 
 
 # Tests that share one of these costly module-scoped fixtures run in the same group, on one pytest-xdist

@@ -61,7 +61,11 @@ def test_a_tag_ends_every_output_name_and_a_bad_tag_is_refused(tmp_path):
         assert got.returncode == 2 and f"{output} exists; nothing was started" in got.stderr, got.stderr
         assert _listing(tmp_path) == before
         (tmp_path / output).rmdir()
-    got = _run("runs/a3_s2", cwd=tmp_path, env_extra=env)  # past the outputs' check (no jax on this PATH)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python").write_text("#!/bin/sh\nexit 1\n")  # a python that cannot import jax
+    (bin_dir / "python").chmod(0o755)
+    got = _run("runs/a3_s2", cwd=tmp_path, env_extra={**env, "PATH": f"{bin_dir}:/usr/bin:/bin"})
     assert got.returncode == 2 and "exists" not in got.stderr and "cannot import jax" in got.stderr, got.stderr
     got = _run("runs/a3_s2", cwd=tmp_path, env_extra={**env, "TAG": "r/1"})
     assert got.returncode == 2 and "TAG=r/1 must be letters, digits and _ only" in got.stderr

@@ -194,8 +194,9 @@ NOT_IN_THE_CHUNK = ["seed=4", "env.pool_seed=3", "network.initial_log_std=-1.0",
                     "network.critic_init_scale=0.5", "total_steps=99999", "checkpoint_every=3", "keep_checkpoints=2",
                     "progress=log", "name=other", "runs_dir=elsewhere"]
 # Every other setting is compiled into the program, so changing it recompiles: array shapes, loop lengths and
-# switches of the program's structure. Listed so that a new setting must be put in one of the classes: a
-# number belongs in the state (OTHER_NUMBERS).
+# switches of the program's structure; with them, the keys that choose where a run starts (resume, init_*),
+# which cannot be given to a new run's config. Listed so that a new setting must be put in one of the
+# classes: a number belongs in the state (OTHER_NUMBERS).
 SHAPES_AND_STRUCTURE = {
     "agent", "env.agent", "env.stage", "preset", "resume", "init_from", "init_stage", "init_stream", "num_seeds",
     "num_envs", "updates_per_chunk",
@@ -1170,26 +1171,28 @@ def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tmp_path, capsys)
                                   np.asarray(again.env_params.pool.levels.known))
 
 
-def test_init_stream_trains_the_same_start_on_with_another_random_stream(cli_runs, reference, tmp_path, capsys):
+def test_init_stream_trains_the_same_start_on_with_another_random_stream(cli_runs, reference, tiny_program, tmp_path,
+                                                                        capsys):
     """`init_from=... init_stream=5`: the new run starts from the checkpoint's parameters, optimizer and
     environments with each seed's key folded with 5 (jax.random.fold_in, the oracle), keeps the source's
-    rows up to the checkpoint and trains on differently from the source (which `init_stream=0`, the default,
-    repeats bit for bit: the test above); its config records the stream, which a later init_from from it
-    does not inherit."""
+    rows up to the checkpoint, and, resumed, trains on as the chunk does from that folded state (the
+    in-process oracle; every row differs from the source's, which `init_stream=0`, the default, repeats
+    bit for bit: the test above). With `init_stage` the key is folded before the move, so the moved pool
+    differs from the one the checkpoint's own key draws. Its config records the stream, which a later
+    init_from from it does not inherit."""
     from holonav_jax import checkpoint
     root, _ = cli_runs
     source = root / "straight"
     start = _saved(source)[-2]
-    assert train.main([f"init_from={source / 'checkpoints' / str(start)}", f"runs_dir={tmp_path}", "name=other",
-                       "init_stream=5", f"total_steps={(start + 2) * 256}"]) == 0
+    at = source / "checkpoints" / str(start)
+    assert train.main([f"init_from={at}", f"runs_dir={tmp_path}", "name=other", "init_stream=5",
+                       f"total_steps={start * 256}"]) == 0
     out = capsys.readouterr().out
     assert "init_stream=5: the checkpoint's random key folded with 5" in out and "settings changed: none" in out
     run = tmp_path / "other"
+    assert train.main([f"resume={run}", f"total_steps={(start + 2) * 256}"]) == 0  # the fold is not done again
     rows = _without_timing(read_metrics(run))
     assert rows[:start * SEEDS] == [r for r in reference if int(r["update"]) <= start]
-    later, reference_later = rows[start * SEEDS:], [r for r in reference if start < int(r["update"]) <= start + 2]
-    assert [(r["seed"], r["update"]) for r in later] == [(r["seed"], r["update"]) for r in reference_later]
-    assert all(a != b for a, b in zip(later, reference_later))  # every seed's every update trained otherwise
     cfg = cli.from_yaml(TrainConfig, (run / "config.yaml").read_text())
     assert cfg.init_stream == 5
     prog = trainer.make_program(validate(cfg, jax.device_count()))
@@ -1205,7 +1208,25 @@ def test_init_stream_trains_the_same_start_on_with_another_random_stream(cli_run
     same = at_start._replace(key=at_source.key)
     for a, b in zip(jax.tree_util.tree_leaves(same), jax.tree_util.tree_leaves(at_source)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    tiny, _, chunk, _ = tiny_program
+    _, metrics = chunk(at_start)
+    oracle = tmp_path / "oracle"
+    oracle.mkdir()
+    train.CsvLog(oracle / train.METRICS_FILE, train.METRIC_COLUMNS, None).append(
+        train.metric_rows(tiny.cfg, jax.device_get(metrics), start, steps_per_s=0.0))
+    later, reference_later = rows[start * SEEDS:], [r for r in reference if int(r["update"]) > start]
+    assert later == _without_timing(read_metrics(oracle)) and len(later) == 2 * SEEDS
+    assert all(a != b for a, b in zip(later, reference_later))  # every seed's every update trained otherwise
     assert train.resolve([f"init_from={run}", "name=next", f"runs_dir={tmp_path}"], 1)[0].init_stream == 0
+    # With init_stage: the folded key draws the moved pool.
+    pools = {}
+    for name, stream in (("moved", "0"), ("moved_other", "5")):
+        assert train.main([f"init_from={at}", f"runs_dir={tmp_path}", f"name={name}", "init_stage=3",
+                           f"init_stream={stream}", f"total_steps={start * 256}"]) == 0
+        store = checkpoint.Store(tmp_path / name / "checkpoints", 3)
+        pools[name] = np.asarray(store.restore(start, abstract, shardings).env_params.pool.levels.occupied)
+        store.close()
+    assert pools["moved"].shape == pools["moved_other"].shape and np.any(pools["moved"] != pools["moved_other"])
 
 
 @pytest.mark.parametrize("args, key", [

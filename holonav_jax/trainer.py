@@ -11,7 +11,9 @@ statistics averaged) and jits it. `train.py` is the thin host loop around it.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+import collections
+import dataclasses
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +30,14 @@ from holonav_jax.ppo import RolloutState
 from holonav_jax.train_config import TrainConfig
 
 ENV_AXIS = "env"
+
+# The settings of a run's bookkeeping: where it writes and logs, how often it saves, which keys it starts
+# from, where it starts. No compiled program reads them (tests/test_train.py lowers the chunk and the init
+# of a config changed in every one of them), so runs in one process whose configs differ in them only share
+# one traced and compiled copy of each program (`_shared`).
+RUN_BOOKKEEPING = ("seed", "total_steps", "checkpoint_every", "keep_checkpoints", "runs_dir", "name", "resume",
+                   "init_from", "init_stage", "init_stream", "progress")
+SHARED_PROGRAMS_KEPT = 16  # jitted programs `_shared` keeps, the least recently used dropped first
 
 
 class Hyper(NamedTuple):
@@ -58,6 +68,36 @@ class Program(NamedTuple):
     network: networks.ActorCritic
     optimizer: Any
     mesh: Mesh
+
+
+def program_key(cfg: TrainConfig) -> TrainConfig:
+    """`cfg` with its bookkeeping settings (`RUN_BOOKKEEPING`) at their defaults: configs with one key
+    compile to the same programs. The run's length stays where annealing compiles it into the learning
+    rate's schedule."""
+    defaults = TrainConfig()
+    kept = {"total_steps"} if cfg.ppo.anneal_learning_rate else set()
+    return dataclasses.replace(cfg, **{name: getattr(defaults, name) for name in RUN_BOOKKEEPING if name not in kept})
+
+
+_SHARED: collections.OrderedDict[Any, Any] = collections.OrderedDict()
+
+
+def _shared(kind: str, prog: Program, example: Any, build: Callable[[], Any]) -> Any:
+    """The jitted program `build()` makes for `prog` and states shaped like `example`, made once per
+    process for all programs of one `program_key`, mesh and state signature. A second run in the
+    process (a sweep in a notebook, the tests) then neither traces nor lowers it again: jit's own caches
+    hold that work per function object, and a fresh closure is a new one. The program kept closes over the
+    first such `prog`, which differs from a later one in bookkeeping only."""
+    leaves, tree = jax.tree_util.tree_flatten(example)
+    signature = (tree, tuple((np.shape(x), jnp.result_type(x)) for x in leaves))
+    key = (kind, program_key(prog.cfg), prog.mesh, signature)
+    if key in _SHARED:
+        _SHARED.move_to_end(key)
+    else:
+        _SHARED[key] = build()
+        while len(_SHARED) > SHARED_PROGRAMS_KEPT:
+            _SHARED.popitem(last=False)
+    return _SHARED[key]
 
 
 def make_program(cfg: TrainConfig) -> Program:
@@ -296,11 +336,14 @@ def move_to_stage(prog: Program, ts: TrainState, stage: jax.Array) -> TrainState
 
 def make_stage_move(prog: Program, example: TrainState):
     """jitted `(TrainState, int32 stage) -> TrainState`: `move_to_stage` over all devices (the stage an
-    argument, so one program serves every stage)."""
-    specs = state_specs(example)
-    sharded = jax.shard_map(lambda ts, stage: move_to_stage(prog, ts, stage), mesh=prog.mesh,
-                            in_specs=(specs, P()), out_specs=specs)
-    return jax.jit(sharded, out_shardings=state_shardings(prog, example))
+    argument, so one program serves every stage). One per process for programs alike (`_shared`)."""
+    def build():
+        specs = state_specs(example)
+        sharded = jax.shard_map(lambda ts, stage: move_to_stage(prog, ts, stage), mesh=prog.mesh,
+                                in_specs=(specs, P()), out_specs=specs)
+        return jax.jit(sharded, out_shardings=state_shardings(prog, example))
+
+    return _shared("stage move", prog, example, build)
 
 
 def state_specs(state: TrainState) -> TrainState:
@@ -316,7 +359,8 @@ def state_shardings(prog: Program, state: TrainState):
 def init_program(prog: Program):
     """(jitted init, the config's numbers): `jitted(keys[S], pools[S], numbers)` is the TrainState stacked
     over seeds, placed with its shardings, with `pools` from `build_pools`. The numbers are an argument,
-    so configs that differ only in numbers share one compiled init."""
+    so configs that differ only in numbers share one compiled init (and, in one process, one traced
+    init: `_shared`)."""
     # lax.map, not vmap: under vmap the orthogonal initialiser's QR becomes a batched LAPACK call, and on
     # jaxlib 0.10.2's CPU backend two batched QRs running at once can deadlock the intra-op thread pool
     # (each waits in ParallelBatchMap for work queued behind the other; experiments/repro_batched_qr_deadlock.py).
@@ -324,11 +368,14 @@ def init_program(prog: Program):
         return jax.lax.map(lambda seed: init_seed(prog, seed[0], seed[1], numbers), (keys, pools))
 
     numbers = init_numbers(prog)
-    keys = jax.random.split(jax.random.PRNGKey(0), 1)
-    abstract = jax.eval_shape(per_seed, keys, jax.eval_shape(lambda k: build_pools(prog, k), keys), numbers)
-    jitted = jax.jit(per_seed, out_shardings=jax.tree_util.tree_map(lambda s: NamedSharding(prog.mesh, s),
-                                                                     state_specs(abstract)))
-    return jitted, numbers
+
+    def build():
+        keys = jax.random.split(jax.random.PRNGKey(0), 1)
+        abstract = jax.eval_shape(per_seed, keys, jax.eval_shape(lambda k: build_pools(prog, k), keys), numbers)
+        return jax.jit(per_seed, out_shardings=jax.tree_util.tree_map(lambda s: NamedSharding(prog.mesh, s),
+                                                                       state_specs(abstract)))
+
+    return _shared("init", prog, numbers, build), numbers
 
 
 def make_init(prog: Program):
@@ -339,15 +386,18 @@ def make_init(prog: Program):
 
 
 def make_chunk(prog: Program, example: TrainState):
-    """jitted `TrainState -> (TrainState, metrics[S, K])`: K updates of every seed."""
+    """jitted `TrainState -> (TrainState, metrics[S, K])`: K updates of every seed. One per process for
+    programs alike (`_shared`)."""
     k = prog.cfg.updates_per_chunk
 
     def per_device(state):
         state, metrics = jax.lax.scan(lambda s, _: update_seeds(prog, s), state, None, length=k)
         return state, jax.tree_util.tree_map(lambda m: jnp.swapaxes(m, 0, 1), metrics)  # [K, S] -> [S, K]
 
-    specs = state_specs(example)
-    sharded = jax.shard_map(per_device, mesh=prog.mesh, in_specs=(specs,), out_specs=(specs, P()))
-    shardings = state_shardings(prog, example)
-    # No buffer donation: the host loop keeps the last completed state to checkpoint it on Ctrl-C.
-    return jax.jit(sharded, out_shardings=(shardings, None))
+    def build():
+        specs = state_specs(example)
+        sharded = jax.shard_map(per_device, mesh=prog.mesh, in_specs=(specs,), out_specs=(specs, P()))
+        # No buffer donation: the host loop keeps the last completed state to checkpoint it on Ctrl-C.
+        return jax.jit(sharded, out_shardings=(state_shardings(prog, example), None))
+
+    return _shared("chunk", prog, example, build)

@@ -188,18 +188,19 @@ OTHER_NUMBERS = [
 # Each of these number leaves changes (the episode length changes the pool reserve too); `eval_mode` is set
 # by the evaluation, not by a config.
 NOT_A_CONFIG_NUMBER = {".env_params.eval_mode"}
-# Settings the training chunk does not read at all (the run's bookkeeping, the initial draws): changed,
-# the chunk is the same program too.
-NOT_IN_THE_CHUNK = ["seed=4", "env.pool_seed=3", "network.initial_log_std=-1.0", "network.actor_init_scale=0.02",
-                    "network.critic_init_scale=0.5", "total_steps=99999", "checkpoint_every=3", "keep_checkpoints=2",
-                    "progress=log", "name=other", "runs_dir=elsewhere"]
+# Settings the training chunk does not read at all: the run's bookkeeping (`trainer.RUN_BOOKKEEPING`: where
+# it writes, how long it runs, where it starts; a config's resume and init_* together only here) and the
+# initial draws. Changed, the chunk is the same program too.
+RUN_BOOKKEEPING = ["seed=4", "total_steps=99999", "checkpoint_every=3", "keep_checkpoints=2", "progress=bar",
+                   "name=other", "runs_dir=elsewhere", "resume=runs/x", "init_from=runs/y", "init_stage=3",
+                   "init_stream=5"]
+NOT_IN_THE_CHUNK = [*RUN_BOOKKEEPING, "env.pool_seed=3", "network.initial_log_std=-1.0",
+                    "network.actor_init_scale=0.02", "network.critic_init_scale=0.5"]
 # Every other setting is compiled into the program, so changing it recompiles: array shapes, loop lengths and
-# switches of the program's structure; with them, the keys that choose where a run starts (resume, init_*),
-# which cannot be given to a new run's config. Listed so that a new setting must be put in one of the
-# classes: a number belongs in the state (OTHER_NUMBERS).
+# switches of the program's structure. Listed so that a new setting must be put in one of the classes: a
+# number belongs in the state (OTHER_NUMBERS).
 SHAPES_AND_STRUCTURE = {
-    "agent", "env.agent", "env.stage", "preset", "resume", "init_from", "init_stage", "init_stream", "num_seeds",
-    "num_envs", "updates_per_chunk",
+    "agent", "env.agent", "env.stage", "preset", "num_seeds", "num_envs", "updates_per_chunk",
     "network.scan_groups", "network.scan_channels", "network.scan_features", "network.scan_encoder",
     "network.joint_features", "network.lstm_size", "network.head_size", "ppo.rollout_steps", "ppo.epochs",
     "ppo.num_minibatches", "ppo.anneal_learning_rate", "curriculum.refresh_levels", "env.pool_size",
@@ -240,8 +241,33 @@ def test_a_changed_number_reuses_the_compiled_chunk(tiny_program):
     base_numbers = trainer.init_numbers(prog)
     every_leaf = {jax.tree_util.keystr(path) for path, _ in jax.tree_util.tree_leaves_with_path(base_numbers)}
     assert _changed_numbers(base_numbers, numbers) == every_leaf - NOT_A_CONFIG_NUMBER
-    other = trainer.make_chunk(other_prog, other_state).lower(other_state).as_text()
-    assert other == chunk.lower(state).as_text()
+    other_chunk = trainer.make_chunk(other_prog, other_state)
+    assert other_chunk is not chunk  # other numbers: a program of its own, traced for this comparison
+    assert other_chunk.lower(other_state).as_text() == chunk.lower(state).as_text()
+
+
+def test_runs_that_differ_in_bookkeeping_only_share_their_programs(tiny_program):
+    """Configs that differ in `trainer.RUN_BOOKKEEPING` only (every such setting changed; the test above
+    shows that the chunk does not read them) get the jitted chunk, init and stage move already made, so a
+    second run in the process traces nothing again; other numbers or another shape get programs of their
+    own, and an annealed run's length stays compiled in."""
+    prog, state, chunk, _ = tiny_program
+    assert {a.split("=", 1)[0] for a in RUN_BOOKKEEPING} == set(trainer.RUN_BOOKKEEPING)
+
+    def program(args):
+        return trainer.make_program(validate(cli.parse(TrainConfig, [*TINY, *args]).with_env_resolved(),
+                                             jax.device_count()))
+
+    other = program(RUN_BOOKKEEPING)
+    assert trainer.program_key(other.cfg) == trainer.program_key(prog.cfg) and other.cfg != prog.cfg
+    assert trainer.make_chunk(other, state) is chunk
+    assert trainer.init_program(other)[0] is trainer.init_program(prog)[0]
+    assert trainer.make_stage_move(other, state) is trainer.make_stage_move(prog, state)
+    for args in (["ppo.gamma=0.95"], ["ppo.epochs=2"]):
+        assert trainer.init_program(program(args))[0] is not trainer.init_program(prog)[0], args
+    annealed = [trainer.program_key(program(["ppo.anneal_learning_rate=true", f"total_steps={steps}"]).cfg)
+                for steps in (4096, 8192)]
+    assert annealed[0] != annealed[1]
 
 
 def test_adopting_a_configs_numbers_keeps_everything_learnt_or_drawn(tiny_program):
@@ -1433,8 +1459,9 @@ def test_cpu_device_count_splits_the_default_arenas_evenly():
 
 def test_a_changed_number_reuses_the_compiled_init():
     """The config's numbers are arguments of the jitted init, not constants: a config that differs from
-    TINY in every number of the state (OTHER_NUMBERS) changes the init's arguments, not its program (so a
-    run with other numbers finds it in the XLA cache). The pool builder's program does not change either."""
+    TINY in every number of the state (OTHER_NUMBERS) and in its bookkeeping changes the init's arguments,
+    not its program (so a run with other numbers finds it in the XLA cache). The pool builder's program
+    does not change either."""
     def lowered(args):
         cfg = validate(cli.parse(TrainConfig, [*TINY, *args]).with_env_resolved(), jax.device_count())
         prog = trainer.make_program(cfg)
@@ -1446,6 +1473,6 @@ def test_a_changed_number_reuses_the_compiled_init():
         return jitted.lower(keys, pools, numbers).as_text(), builder, numbers
 
     base, base_builder, numbers = lowered([])
-    other, other_builder, other_numbers = lowered(OTHER_NUMBERS)
+    other, other_builder, other_numbers = lowered([*OTHER_NUMBERS, *RUN_BOOKKEEPING])
     assert _changed_numbers(numbers, other_numbers)  # the full set: test_a_changed_number_reuses_the_compiled_chunk
     assert other == base and other_builder == base_builder

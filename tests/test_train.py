@@ -330,7 +330,9 @@ def test_a_decision_arms_only_episodes_that_start_after_it(tiny_program):
     head_start = jnp.where(jnp.arange(prog.cfg.num_envs) % 2 == 1, 4, 0).astype(env_state.step.dtype)
     short = short._replace(rollout=short.rollout._replace(
         env_state=env_state._replace(step=jnp.broadcast_to(head_start, env_state.step.shape))))
-    new, metrics = chunk(short)
+    # Placed as the chunk's outputs are: a new array without the state's sharding is another input
+    # signature to jit, which would trace and compile the chunk again (~1 min on a slow 2-core VM).
+    new, metrics = chunk(jax.device_put(short, trainer.state_shardings(prog, short)))
     assert np.all(np.asarray(metrics["sample_episodes"]) == prog.cfg.num_envs)  # a decision every update
     start = np.asarray(new.rollout.start)
     assert start.any() and not start.all()

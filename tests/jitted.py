@@ -27,6 +27,18 @@ def reset(env):
     return _cached("reset", env, lambda: jax.jit(env.reset))
 
 
+def reset_on_level(env):
+    """jitted `env.reset_on_level(key, params, level id) -> (obs, state)`."""
+    return _cached("reset_on_level", env, lambda: jax.jit(env.reset_on_level))
+
+
+def batch_reset_on_level(env):
+    """jitted `env.reset_on_level` vmapped over keys and level ids (params shared):
+    `(keys [n, 2], params, level ids [n]) -> (obs [n, ...], state [n, ...])`."""
+    return _cached("batch_reset_on_level", env,
+                   lambda: jax.jit(jax.vmap(env.reset_on_level, in_axes=(0, None, 0))))
+
+
 def reset_level_ids(env):
     """jitted `(keys [n, 2], params) -> level ids [n]` of `env.reset`."""
     return _cached("reset_level_ids", env,

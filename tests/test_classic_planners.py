@@ -10,6 +10,7 @@ import pytest
 
 from holonav_jax import evaluate, planner, scenarios
 from holonav_jax.baselines import common, dwa
+from tests import jitted
 
 STEPS = 200  # the evaluation tests' episode length: the same environment object and programs
 EMPTY = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
@@ -20,7 +21,7 @@ EMPTY = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0,
 def empty_world():
     env = evaluate.env_for(2, STEPS)
     params = scenarios.build_params(env, EMPTY)
-    obs, state = env.reset_on_level(jax.random.PRNGKey(0), params, jnp.int32(0))
+    obs, state = jitted.reset_on_level(env)(jax.random.PRNGKey(0), params, jnp.int32(0))
     return env, params, obs, state
 
 
@@ -34,7 +35,7 @@ def test_the_local_goal_while_a_replan_is_traced_is_the_last_traced_point(empty_
     side = np.array([-d[1], d[0]]) / np.linalg.norm(d)
     strayed = state._replace(pose=jnp.array([*(points[i] + 1.5 * side), np.arctan2(d[1], d[0])], jnp.float32),
                              plan_index=jnp.int32(i))
-    obs2, replanned, *_, info = env.step_env(jax.random.PRNGKey(1), strayed, jnp.zeros(2), params)
+    obs2, replanned, *_, info = jitted.step_env(env)(jax.random.PRNGKey(1), strayed, jnp.zeros(2), params)
     plan = replanned.plan
     assert bool(info["replanned"]) and bool(plan.tracing)
     last = int(plan.length) - 1
@@ -75,6 +76,7 @@ def test_dwa_chooses_within_its_dynamic_window_and_turns_towards_a_plan_to_its_l
     window allows, and never outside the window of reachable velocities around the last command."""
     cfg = dwa.PRESETS[preset]
     _, init, act = dwa.make(empty_world[0], cfg)
+    act = jax.jit(act)  # the three situations share one compiled step (run eagerly, every operation compiles)
     left = np.stack([np.full(40, 5.0), 5.0 + 0.1 * np.arange(1, 41)], axis=1)  # from (5, 5.1) to (5, 9)
     for v0, w0 in ((0.5, 0.0), (0.3, 0.2), (0.2, -0.3)):
         env, params, obs, state, ctx = _free_situation(empty_world, (v0, w0), left)

@@ -13,10 +13,13 @@ import pytest
 
 from holonav_jax import crowd, evaluate, scenarios
 from holonav_jax.config import CrowdConfig
+from tests import jitted
 
 CFG = CrowdConfig()
 NUMBERS = crowd.CrowdNumbers.from_config(CFG)
 RES, DT = 0.1, 0.1
+# One compiled step per distance field and crowd size (run eagerly, each of its operations compiles on its own).
+jit_step = jax.jit(crowd.step, static_argnums=(4, 5, 6))
 
 
 def _open_space(r, c):
@@ -53,7 +56,7 @@ def test_spawn_draws_within_the_ranges_on_distinct_points():
 def test_one_member_at_rest_accelerates_towards_its_target():
     """No neighbour, no wall: dv = (desired - v) / tau x dt, desired = speed towards the target."""
     start = _members([[5.0, 5.0]], [[8.0, 9.0]], [0.3], [0.5])
-    moved = crowd.step(jax.random.PRNGKey(0), start, NUMBERS, jnp.zeros((4, 2)), _open_space, RES, DT)
+    moved = jit_step(jax.random.PRNGKey(0), start, NUMBERS, jnp.zeros((4, 2)), _open_space, RES, DT)
     want_v = 0.5 * np.array([3.0, 4.0]) / 5.0 / CFG.relaxation_time * DT
     np.testing.assert_allclose(moved.velocity[0], want_v, atol=1e-6)
     np.testing.assert_allclose(moved.position[0], np.array([5.0, 5.0]) + want_v * DT, atol=1e-6)
@@ -63,7 +66,7 @@ def test_two_members_walking_at_each_other_push_each_other_back():
     """Head on, 0.9 m apart centre to centre (gap 0.4 m between radii of 0.25 m): each one's step is its
     drive to the target less the repulsion strength x exp(-gap / range), along the line between them."""
     start = _members([[5.0, 5.0], [5.9, 5.0]], [[9.0, 5.0], [1.0, 5.0]], [0.25, 0.25], [0.5, 0.5])
-    moved = crowd.step(jax.random.PRNGKey(0), start, NUMBERS, jnp.zeros((4, 2)), _open_space, RES, DT)
+    moved = jit_step(jax.random.PRNGKey(0), start, NUMBERS, jnp.zeros((4, 2)), _open_space, RES, DT)
     drive = 0.5 / CFG.relaxation_time
     push = CFG.agent_strength * math.exp(-0.4 / CFG.agent_range)
     np.testing.assert_allclose(moved.velocity[0], [(drive - push) * DT, 0.0], atol=1e-6)
@@ -72,7 +75,7 @@ def test_two_members_walking_at_each_other_push_each_other_back():
     def closest(cfg):  # the smallest gap between the two while they walk on
         state, gap = start, np.inf
         for t in range(40):
-            state = crowd.step(jax.random.PRNGKey(t), state, crowd.CrowdNumbers.from_config(cfg), jnp.zeros((4, 2)),
+            state = jit_step(jax.random.PRNGKey(t), state, crowd.CrowdNumbers.from_config(cfg), jnp.zeros((4, 2)),
                                _open_space, RES, DT)
             gap = min(gap, float(jnp.linalg.norm(state.position[0] - state.position[1])) - 0.5)
         return gap
@@ -85,7 +88,7 @@ def test_a_wall_pushes_a_member_away_along_the_distance_field():
     """0.5 m from a wall on its west, walking north: the wall adds strength x exp(-gap / range) eastwards,
     the gap being the clearance (cell centre's distance less half a cell diagonal) less the radius."""
     start = _members([[0.55, 5.05]], [[0.55, 9.05]], [0.2], [0.5])
-    moved = crowd.step(jax.random.PRNGKey(0), start, NUMBERS, jnp.zeros((4, 2)), _wall_to_the_west, RES, DT)
+    moved = jit_step(jax.random.PRNGKey(0), start, NUMBERS, jnp.zeros((4, 2)), _wall_to_the_west, RES, DT)
     gap = 0.55 - RES * math.sqrt(0.5) - 0.2
     np.testing.assert_allclose(moved.velocity[0, 0], CFG.wall_strength * math.exp(-gap / CFG.wall_range) * DT,
                                rtol=1e-5)
@@ -102,7 +105,7 @@ def test_a_scenario_s_crowd_is_the_one_its_row_describes(name, count, low, high)
     env = evaluate.env_for(2, 200)
     params = scenarios.build_params(env, scenario)
     keys = scenarios.episode_keys(scenario, 4)
-    _, state = jax.vmap(env.reset_on_level, in_axes=(0, None, 0))(keys, params, scenarios.episode_levels(scenario, 4))
+    _, state = jitted.batch_reset_on_level(env)(keys, params, scenarios.episode_levels(scenario, 4))
     members = jax.device_get(state.crowd)
     np.testing.assert_array_equal(members.active.sum(axis=1), count)
     speeds = members.speed[members.active]
@@ -120,7 +123,7 @@ def test_an_evaluation_episode_is_the_same_whatever_the_episode_count():
     for episodes in (2, 4):
         keys = scenarios.episode_keys(scenario, episodes)
         levels = scenarios.episode_levels(scenario, episodes)
-        states.append(jax.device_get(jax.vmap(env.reset_on_level, in_axes=(0, None, 0))(keys, params, levels)))
+        states.append(jax.device_get(jitted.batch_reset_on_level(env)(keys, params, levels)))
     (obs2, state2), (obs4, state4) = states
     jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b[:2]), (obs2, state2), (obs4, state4))
     assert not np.array_equal(state4.crowd.position[0], state4.crowd.position[1])  # the episodes do differ

@@ -15,7 +15,7 @@ import yaml
 from experiments import merge_eval
 from holonav_jax import cli, evaluate, metrics, robot, scenarios
 from holonav_jax.train_config import TrainConfig
-from tests import oracles
+from tests import jitted, oracles
 
 STEPS = 200
 EMPTY = scenarios.Scenario("empty", "empty 10 m map", dynamic=0, known_static=0, unknown_static=0, size=100,
@@ -141,7 +141,7 @@ def test_a_classic_planner_sees_the_known_map_and_the_scan_but_not_the_world(nam
     policy = evaluate.load_policy(name, lambda agent: evaluate.env_for(agent, STEPS))
     env = evaluate.env_for(policy.agent, STEPS)
     params = scenarios.build_params(env, CROWD)
-    obs, state = env.reset_on_level(jax.random.PRNGKey(0), params, jnp.int32(1))
+    obs, state = jitted.reset_on_level(env)(jax.random.PRNGKey(0), params, jnp.int32(1))
     planner_state = jax.tree_util.tree_map(lambda x: x[0], policy.init(1))
     world_fields = ("occupied", "distance", "ray_table", "goal_geodesic", "start_scan", "spawn_points")
     levels = params.pool.levels

@@ -14,15 +14,19 @@ from holonav_jax import env as env_lib
 from holonav_jax.config import MIXED, OUTDOOR, EnvConfig
 from tests import oracles
 
+# `maps.distance_transform` jitted (run eagerly, each of its operations compiles on its own), the resolution and
+# the block size static
+distance_transform = jax.jit(maps.distance_transform, static_argnums=(1, 2))
+
 
 def test_distance_transform_matches_brute_force():
     rng = np.random.default_rng(0)
     for density in (0.01, 0.05, 0.2):
         grid = rng.random((30, 30)) < density
         grid[0, 0] = True
-        got = np.asarray(maps.distance_transform(jnp.asarray(grid), 0.1))
+        got = np.asarray(distance_transform(jnp.asarray(grid), 0.1))
         np.testing.assert_allclose(got, oracles.distance_transform(grid, 0.1), atol=1e-6)
-    assert np.all(np.isinf(np.asarray(maps.distance_transform(jnp.zeros((5, 5), bool), 0.1))))
+    assert np.all(np.isinf(np.asarray(distance_transform(jnp.zeros((5, 5), bool), 0.1))))
 
 
 def test_distance_transform_in_blocks_is_the_one_shot_transform():
@@ -32,11 +36,11 @@ def test_distance_transform_in_blocks_is_the_one_shot_transform():
     grid[5, 3] = True
     budget = 3 * 23 * 17
     assert maps._rows_per_block(23, 23 * 17, budget) == 3 and maps._rows_per_block(23, 17 * 17, budget) == 4
-    blocked = np.asarray(maps.distance_transform(jnp.asarray(grid), 0.1, block_elements=budget))
-    whole = np.asarray(maps.distance_transform(jnp.asarray(grid), 0.1))
+    blocked = np.asarray(distance_transform(jnp.asarray(grid), 0.1, budget))
+    whole = np.asarray(distance_transform(jnp.asarray(grid), 0.1))
     np.testing.assert_array_equal(blocked, whole)
     np.testing.assert_allclose(blocked, oracles.distance_transform(grid, 0.1), atol=1e-6)
-    empty = maps.distance_transform(jnp.zeros((9, 4), bool), 0.1, block_elements=10)
+    empty = distance_transform(jnp.zeros((9, 4), bool), 0.1, 10)
     assert np.all(np.isinf(np.asarray(empty)))
 
 
@@ -185,12 +189,17 @@ def test_grids_hold_the_stage_rows_obstacle_counts():
         row = level_pool.stage_row(table, jnp.int32(stage))
         assert int(row.map_kind) == OUTDOOR and int(row.known_static) > 3 and int(row.unknown_static) > 3
         key = jax.random.PRNGKey(stage)
-        grids = maps.generate_grids(key, cfg.map, numbers, row)
-        _, k_known, k_unknown = jax.random.split(key, 3)
-        side = row.size.astype(jnp.float32) * cfg.map.resolution
-        known = maps._area_mask(cfg.map, row.size) | maps._static_obstacles(k_known, cfg.map, numbers, side,
-                                                                             row.known_static).any(0)
-        unknown = maps._static_obstacles(k_unknown, cfg.map, numbers, side, row.unknown_static).any(0)
+        grids = jax.jit(maps.generate_grids, static_argnums=1)(key, cfg.map, numbers, row)
+
+        @jax.jit  # the oracle's sampler calls in one program (run eagerly, every operation compiles on its own)
+        def known_and_unknown(key, numbers, row):
+            _, k_known, k_unknown = jax.random.split(key, 3)
+            side = row.size.astype(jnp.float32) * cfg.map.resolution
+            known = maps._area_mask(cfg.map, row.size) | maps._static_obstacles(k_known, cfg.map, numbers, side,
+                                                                                 row.known_static).any(0)
+            return known, maps._static_obstacles(k_unknown, cfg.map, numbers, side, row.unknown_static).any(0)
+
+        known, unknown = known_and_unknown(key, numbers, row)
         np.testing.assert_array_equal(np.asarray(grids.known), np.asarray(known))
         np.testing.assert_array_equal(np.asarray(grids.occupied), np.asarray(known | unknown))
 

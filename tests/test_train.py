@@ -19,6 +19,7 @@ import pytest
 from holonav_jax import cli, ppo, train, trainer
 from holonav_jax import env as env_lib
 from holonav_jax.train_config import PPOConfig, TrainConfig, validate
+from tests import jitted
 from tests.conftest import tree_equal
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -1010,7 +1011,7 @@ def test_an_evaluated_agent_drives_as_its_network_says(cli_runs):
 
     keys = scenarios.episode_keys(empty, episodes)
     levels = scenarios.episode_levels(empty, episodes)
-    obs, state = jax.vmap(env.reset_on_level, in_axes=(0, None, 0))(keys, params, levels)
+    obs, state = jitted.batch_reset_on_level(env)(keys, params, levels)
     step = jax.jit(jax.vmap(env.step_env, in_axes=(0, 0, 0, None)))
     apply = jax.jit(network.apply)
     carry, first = networks.initial_carry(cfg.network, (episodes,)), jnp.ones(episodes, bool)

@@ -252,6 +252,11 @@ def update(prog: Program, ts: TrainState) -> tuple[TrainState, dict[str, jax.Arr
     return new, metrics, k_pool
 
 
+def switch_keys(key: jax.Array) -> jax.Array:
+    """A seed's keys at a stage switch, `[3, 2]`: its next key, the pool rebuild's, the restart's."""
+    return jax.random.split(key, 3)
+
+
 def renew_pool(prog: Program, ts: TrainState, refresh_key: jax.Array, switched: jax.Array,
                next_stage: jax.Array) -> tuple[TrainState, jax.Array]:
     """One seed's pool after an update: `curriculum.refresh_levels` fresh levels of its stage (round
@@ -260,7 +265,7 @@ def renew_pool(prog: Program, ts: TrainState, refresh_key: jax.Array, switched: 
     Returns (state, the key that restarts the episodes of a switched seed)."""
     cfg, env_params = prog.cfg, ts.env_params
     size, count = cfg.env.pool_size, cfg.curriculum.refresh_levels
-    key, k_rebuild, k_restart = jax.random.split(ts.key, 3)
+    key, k_rebuild, k_restart = switch_keys(ts.key)
     rebuild_keys = jax.random.split(k_rebuild, size)
     refresh_keys = jnp.concatenate([jax.random.split(refresh_key, count), rebuild_keys[count:]])  # padding unused
     pool = level_pool.replace_levels(
@@ -310,38 +315,58 @@ def _per_seed_where(flags: jax.Array, new, old):
 def _restart_switched(prog: Program, ts: TrainState, switched: jax.Array, restart_keys: jax.Array) -> TrainState:
     """`ts` with every episode of the seeds that `switched` restarted (fresh environments on their new
     pool, zero LSTM carries, an armed sample); the other seeds' rollouts unchanged."""
-    env_ids = _local_env_ids(prog.cfg, jax.lax.axis_index(ENV_AXIS))
-
     def restart(ts):
-        fresh = _over_seeds(lambda p, k: ppo.initial_rollout_state(prog.env, p, prog.cfg.network, k, env_ids))(
-            ts.env_params, restart_keys)
-        return ts._replace(rollout=_per_seed_where(switched, fresh, ts.rollout))
+        return ts._replace(rollout=_per_seed_where(switched, _fresh_rollouts(prog, ts, restart_keys), ts.rollout))
 
     return jax.lax.cond(jnp.any(switched), restart, lambda ts: ts, ts)
 
 
-def move_to_stage(prog: Program, ts: TrainState, stage: jax.Array) -> TrainState:
+def _fresh_rollouts(prog: Program, ts: TrainState, restart_keys: jax.Array) -> RolloutState:
+    """Every seed's environments of this device (inside shard_map) restarted on the seed's pool: episode
+    starts, zero LSTM carries, an armed sample."""
+    env_ids = _local_env_ids(prog.cfg, jax.lax.axis_index(ENV_AXIS))
+    return _over_seeds(lambda p, k: ppo.initial_rollout_state(prog.env, p, prog.cfg.network, k, env_ids))(
+        ts.env_params, restart_keys)
+
+
+def move_to_stage(prog: Program, ts: TrainState, pools: level_pool.LevelPool, stage: jax.Array) -> TrainState:
     """`ts` (stacked over seeds, inside shard_map) with every seed moved to `stage` as a curriculum
-    switch moves it: the whole level pool rebuilt for `stage` from the state's stage table and map
-    settings, every episode restarted, the curriculum's sample begun anew. A seed already in `stage` is
-    moved too, so numbers that `adopt_numbers` changed (a stage's map kind, say) make its levels at once
-    rather than as `curriculum.refresh_levels` renews them. Parameters, optimizer and update count stay."""
-    every = jnp.ones(ts.env_params.stage.shape, bool)
-    target = jnp.broadcast_to(stage, every.shape).astype(jnp.int32)
-    moved, restart_keys = _over_seeds(lambda s, k, sw, st: renew_pool(prog, s, k, sw, st))(
-        ts, ts.key, every, target)  # ts.key: the refresh's key, unused where the pool is rebuilt
-    moved = _restart_switched(prog, moved, every, restart_keys)
+    switch moves it: `pools` (stacked over seeds: `stage_move_pools`) in place of the level pool, every
+    episode restarted, the curriculum's sample begun anew, the key moved on as a switch moves it.
+    Parameters, optimizer and update count stay."""
+    key, _, restart_keys = jnp.moveaxis(jax.vmap(switch_keys)(ts.key), 1, 0)
+    target = jnp.broadcast_to(stage, ts.env_params.stage.shape).astype(jnp.int32)
+    moved = ts._replace(env_params=ts.env_params._replace(pool=pools, stage=target), key=key)
+    moved = moved._replace(rollout=_fresh_rollouts(prog, moved, restart_keys))
     return moved._replace(curriculum=jax.tree_util.tree_map(jnp.zeros_like, moved.curriculum))
 
 
+def stage_move_pools(prog: Program, ts: TrainState, stage: int) -> level_pool.LevelPool:
+    """Every seed's new pool for a move to `stage` (stacked over seeds): the levels a curriculum switch of
+    that seed would draw now (`renew_pool`'s rebuild keys), from the state's stage table and map settings.
+    Made by the environment's compiled pool builder one seed at a time, as `build_pools` makes the first
+    pools, so a move compiles no level generation of its own. The state's key and numbers are replicated,
+    so every process reads them whole."""
+    builder = env_lib.pool_builder(prog.env.config)
+    keys = np.asarray(ts.key)
+    numbers = jax.tree_util.tree_map(np.asarray, env_lib.level_numbers(ts.env_params))
+    pools = [builder(switch_keys(keys[s])[1], jax.tree_util.tree_map(lambda x: x[s], numbers),
+                     jnp.int32(stage)) for s in range(keys.shape[0])]
+    return jax.tree_util.tree_map(lambda *seeds: jnp.stack(seeds), *pools)
+
+
 def make_stage_move(prog: Program, example: TrainState):
-    """jitted `(TrainState, int32 stage) -> TrainState`: `move_to_stage` over all devices (the stage an
-    argument, so one program serves every stage). One per process for programs alike (`_shared`)."""
+    """`(TrainState, stage) -> TrainState`: every seed moved to `stage` (what `init_stage=` does at an
+    init_from start). A seed already in `stage` is moved too, so numbers that `adopt_numbers` changed (a
+    stage's map kind, say) make its levels at once rather than as `curriculum.refresh_levels` renews them.
+    The pools come from `stage_move_pools`, the rest from one jitted program over all devices (the stage
+    an argument, so it serves every stage). One per process for programs alike (`_shared`)."""
     def build():
         specs = state_specs(example)
-        sharded = jax.shard_map(lambda ts, stage: move_to_stage(prog, ts, stage), mesh=prog.mesh,
-                                in_specs=(specs, P()), out_specs=specs)
-        return jax.jit(sharded, out_shardings=state_shardings(prog, example))
+        sharded = jax.shard_map(lambda ts, pools, stage: move_to_stage(prog, ts, pools, stage), mesh=prog.mesh,
+                                in_specs=(specs, P(), P()), out_specs=specs)
+        restart = jax.jit(sharded, out_shardings=state_shardings(prog, example))
+        return lambda ts, stage: restart(ts, stage_move_pools(prog, ts, int(stage)), np.int32(stage))
 
     return _shared("stage move", prog, example, build)
 

@@ -108,11 +108,12 @@ def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_progr
 
 
 def test_a_move_to_a_stage_is_a_stage_switch_of_every_seed(tiny_program):
-    """`trainer.move_to_stage` (what `init_stage=` does at an init_from start): each seed gets the whole
-    pool rebuilt for the stage, every episode restarted with zero carries and an armed sample, the
-    curriculum's counts emptied; parameters, optimizer and update count stay bit for bit. A seed already
-    in the stage is moved within it, its new pool drawn from the state's stage table as it is now, and a
-    seed's move does not depend on the others'."""
+    """`trainer.make_stage_move` (what `init_stage=` does at an init_from start): each seed gets the whole
+    pool rebuilt for the stage, the levels a curriculum switch would draw (`renew_pool`'s rebuild key),
+    every episode restarted with zero carries and an armed sample, the curriculum's counts emptied;
+    parameters, optimizer and update count stay bit for bit. A seed already in the stage is moved within
+    it, its new pool drawn from the state's stage table as it is now, and a seed's move does not depend
+    on the others'."""
     prog, _, _, (trained, _) = tiny_program
     move = trainer.make_stage_move(prog, trained)
     started = trained._replace(curriculum=trained.curriculum._replace(
@@ -132,6 +133,18 @@ def test_a_move_to_a_stage_is_a_stage_switch_of_every_seed(tiny_program):
         assert tree_equal(getattr(moved, kept), getattr(started, kept)), kept
     new_keys, old_keys = np.asarray(moved.key), np.asarray(started.key)
     assert all(not np.array_equal(new_keys[s], old_keys[s]) for s in range(SEEDS))  # the key moves on
+    # As a switch in `renew_pool`: the seed's key splits into (next key, rebuild key, restart key), and a
+    # pool built from the rebuild key (a level depends on its key alone) is the moved pool.
+    builder = env_lib.pool_builder(prog.env.config)
+    numbers = env_lib.level_numbers(_seed(started.env_params, 0))
+    env_ids = jnp.arange(prog.cfg.num_envs)
+    for s in range(SEEDS):
+        next_key, rebuild_key, restart_key = jax.random.split(old_keys[s], 3)
+        np.testing.assert_array_equal(new_keys[s], next_key)
+        assert tree_equal(builder(rebuild_key, numbers, jnp.int32(3)).levels, _seed(levels, s))
+        # Every episode reset from the restart key, as `ppo.initial_rollout_state` resets them.
+        drawn = jitted.reset_level_ids(prog.env)(ppo.env_keys(restart_key, env_ids), _seed(moved.env_params, s))
+        np.testing.assert_array_equal(np.asarray(moved.rollout.env_state.level_id)[s], np.asarray(drawn))
     # Every episode stands at the start of its level of the new pool.
     ids, starts = np.asarray(moved.rollout.env_state.level_id), np.asarray(levels.start)
     for s in range(SEEDS):

@@ -1,5 +1,5 @@
 """The README's links and the repository paths it names point at things that exist, and so do those of the
-result documents it links to (docs/results_*.md): every `(#anchor)` and `(file.md#anchor)` at a heading
+documents it links to (docs/results_*.md, docs/performance.md): every `(#anchor)` and `(file.md#anchor)` at a heading
 (GitHub's anchor rule), every relative link and image at a file (relative to the document), and every
 `docs/`, `experiments/`, `tests/` or `holonav_jax/` path written out in full (no `{a,b}`, `*` or `<name>`
 patterns) at a file or folder of the checkout."""
@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
-DOCUMENTS = ["README.md", "docs/results_training.md", "docs/results_evaluation.md"]
+DOCUMENTS = ["README.md", "docs/results_training.md", "docs/results_evaluation.md", "docs/performance.md"]
 # paths the README names as lost on purpose (it says so beside them)
 NAMED_AS_MISSING = {"docs/runs/agent3_30M_seed0"}
 
@@ -76,7 +76,7 @@ def test_every_named_repository_path_exists(doc):
     named = re.findall(r"(?<![\w/.])((?:docs|experiments|tests|holonav_jax)/[\w./{},*<>-]+)", text)
     paths = {p.rstrip(".,;:") for p in named}
     concrete = {p for p in paths if not any(c in p for c in "{}*<>")}
-    assert len(concrete) > 10
+    assert len(concrete) >= 5  # the pattern finds the document's paths (each names at least five)
     missing = sorted(p for p in concrete if not (ROOT / p).exists())
     assert set(missing) <= NAMED_AS_MISSING
 

@@ -170,6 +170,9 @@ def _resolve_init_from(pairs: dict[str, str]) -> tuple[TrainConfig, Path]:
     run_dir = Path(cfg.runs_dir) / cfg.run_name
     if run_dir.exists():
         raise UsageError(f"name: run folder {run_dir} exists; pick another name=")
+    problem = cli.unwritable_folder(cfg.runs_dir)  # also the source's runs_dir when none is given
+    if problem:
+        raise UsageError(f"runs_dir: {problem}")
     return cfg, run_dir
 
 

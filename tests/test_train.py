@@ -93,6 +93,19 @@ def test_stage_switch_fires_with_forced_success_and_rebuilds_the_pool(tiny_progr
     assert np.all(np.asarray(new.env_params.pool.levels.stage)[0] == 3)  # the whole pool was rebuilt
     assert np.all(np.asarray(new.rollout.start)[0])  # every episode restarted on the new levels
     assert np.all(np.asarray(new.rollout.env_state.step)[0] == 0)
+    # Each update splits the seed's key in four (it goes on with the first) and each switch in three (next
+    # key, rebuild key, restart key): the pool of the second switch is the one the environment's pool
+    # builder makes from its rebuild key (what `init_stage`'s move builds), and every episode starts on the
+    # level a reset from its restart key draws.
+    key = jax.random.split(jax.random.split(np.asarray(forced.key)[0], 4)[0], 3)[0]  # update 1, switch 1
+    next_key, rebuild_key, restart_key = jax.random.split(jax.random.split(key, 4)[0], 3)  # update 2, switch 2
+    np.testing.assert_array_equal(np.asarray(new.key)[0], next_key)
+    built = env_lib.pool_builder(prog.env.config)(
+        rebuild_key, env_lib.level_numbers(_seed(forced.env_params, 0)), jnp.int32(3))
+    assert tree_equal(built.levels, _seed(new.env_params.pool.levels, 0))
+    drawn = jitted.reset_level_ids(prog.env)(ppo.env_keys(restart_key, jnp.arange(prog.cfg.num_envs)),
+                                             _seed(new.env_params, 0))
+    np.testing.assert_array_equal(np.asarray(new.rollout.env_state.level_id)[0], np.asarray(drawn))
     np.testing.assert_array_equal(np.asarray(metrics["next_stage"])[1], [1, 1])
     assert tree_equal(_seed(new, 1), _seed(plain, 1)) and tree_equal(_seed(metrics, 1), _seed(plain_metrics, 1))
     # Held in stage 3 (no decision), the round-robin refresh draws the current stage's levels, not the
@@ -1289,6 +1302,15 @@ def test_init_from_bad_input_exits_2_naming_the_key_and_creates_nothing(cli_runs
     err = capsys.readouterr().err
     assert key in err and err.startswith("error: ")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_init_from_into_a_runs_dir_that_is_a_file_exits_2_before_restoring(cli_runs, tmp_path, capsys):
+    root, _ = cli_runs
+    afile = tmp_path / "notes.txt"
+    afile.write_text("keep me")
+    assert train.main([f"init_from={root / 'straight'}", f"runs_dir={afile}", "name=next"]) == 2
+    assert f"runs_dir: {afile} is a file, not a folder" in capsys.readouterr().err
+    assert afile.read_text() == "keep me" and list(tmp_path.iterdir()) == [afile]
 
 
 def test_init_from_a_changed_shape_names_the_arrays_that_differ(cli_runs, tmp_path, capsys):

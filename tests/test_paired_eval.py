@@ -49,6 +49,21 @@ def test_path_difference_counts_only_episodes_both_succeeded(tmp_path):
     assert every.pairs == 4 and every.difference == pytest.approx(np.mean([-1.0, -0.5, -11.0, -2.0]))
 
 
+def test_equal_differences_are_certain_and_fewer_than_two_pairs_have_no_test():
+    """Every paired difference the same: no spread, so p is 0 for a non-zero difference and 1 for none
+    (the t statistic would divide by 0); one pair alone gives no figures."""
+    def episodes(values):
+        return {e: {"path_length": v, "success": 1} for e, v in enumerate(values)}
+
+    a = episodes([10.0, 12.0, 11.0])
+    n, mean_a, mean_b, diff, low, high, p = paired_eval.compare(a, episodes([9.5, 11.5, 10.5]), "path_length", True)
+    assert (n, mean_a, mean_b, p) == (3, 11.0, 10.5, 0.0) and diff == low == high == 0.5
+    assert paired_eval.compare(a, a, "path_length", True)[3:] == (0.0, 0.0, 0.0, 1.0)
+    alone = paired_eval.compare({0: {"path_length": 3.0, "success": 1}}, {0: {"path_length": 2.0, "success": 1}},
+                                "path_length", True)
+    assert alone[0] == 1 and all(math.isnan(x) for x in alone[1:])
+
+
 def test_success_difference_uses_the_discordant_episodes(tmp_path):
     a = [1, 1, 1, 1, 1, 0, 1]
     b = [1, 0, 0, 0, 1, 0, 0]  # A alone succeeds in 4 episodes, B alone in none

@@ -167,7 +167,7 @@ class TinyRollout(NamedTuple):
     state: ppo.RolloutState
     params: Any
     numbers: networks.NetworkHyper  # the network's numbers (its input scale), from its config
-    run: Any  # jitted (state, hyper, sample quota) -> ppo.rollout's outputs, key PRNGKey(2)
+    run: Any  # jitted (state, hyper, sample quota, env params) -> ppo.rollout's outputs, key PRNGKey(2)
 
 
 @pytest.fixture(scope="module")
@@ -191,7 +191,7 @@ def tiny_rollout() -> TinyRollout:
     run = jax.jit(lambda p, ep, st, hp, quota: ppo.rollout(env, net, p, numbers, ep, st, jax.random.PRNGKey(2), ids,
                                                            cfg, hp, quota))
     return TinyRollout(env, env_params, net, ids, state, params, numbers,
-                       lambda st, hp, quota=1: run(params, env_params, st, hp, jnp.int32(quota)))
+                       lambda st, hp, quota=1, ep=env_params: run(params, ep, st, hp, jnp.int32(quota)))
 
 
 def _hyper(**changes) -> ppo.PPOHyper:
@@ -238,6 +238,36 @@ def test_truncated_steps_are_bootstrapped_from_the_final_observation_and_termina
     assert (kinds == 2).sum() >= 6  # the environments reached the 7-step limit several times
     assert kinds[0, 0] == 1  # ... and environment 0 collided at its first step
     np.testing.assert_allclose(np.asarray(traj.reward), np.stack(want), rtol=1e-5, atol=1e-6)
+
+
+def test_the_epochs_replay_each_minibatch_from_the_carry_its_rollout_started_with(tiny_rollout):
+    """At learning rate 0 every minibatch step sees the rollout's own network: replayed from the carry the
+    rollout started with (non-zero here: the second rollout of a run), each sequence's values are the
+    rollout's, so the value loss averaged over the minibatches of both epochs is numpy's over all the
+    rollout's steps (which also needs each environment in one minibatch per epoch), the approximate KL
+    is ~0 and nothing is clipped; replayed from zero carries (the wrong start) the values differ. The
+    parameters stay as they were."""
+    first, _, _, _ = tiny_rollout.run(tiny_rollout.state, _hyper())
+    assert all(np.any(np.asarray(x) != 0) for x in jax.tree_util.tree_leaves(first.carry))
+    _, traj, last_value, _ = tiny_rollout.run(first, _hyper())
+    hp = _hyper(learning_rate=0.0)
+    cfg = PPOConfig(rollout_steps=ROLLOUT_STEPS, num_minibatches=3, epochs=2, learning_rate=0.0)
+    optimizer = ppo.make_optimizer(cfg, num_updates=1)
+    advantages, targets = ppo.gae(traj.reward, traj.value, traj.done, last_value, hp.gamma, hp.gae_lambda)
+
+    @jax.jit
+    def epochs(carry):
+        params = tiny_rollout.params
+        return ppo.update_epochs(tiny_rollout.net, optimizer, params, tiny_rollout.numbers, optimizer.init(params),
+                                 carry, traj, advantages, targets, jax.random.PRNGKey(3), cfg, hp)
+
+    want = 0.5 * np.mean((np.asarray(traj.value, np.float64) - np.asarray(targets, np.float64)) ** 2)
+    params, _, parts = epochs(first.carry)
+    np.testing.assert_allclose(float(parts["value_loss"]), want, rtol=1e-5)
+    assert float(parts["approx_kl"]) < 1e-7 and float(parts["clip_fraction"]) == 0.0
+    assert jax.tree_util.tree_all(jax.tree_util.tree_map(np.array_equal, params, tiny_rollout.params))
+    _, _, wrong = epochs(jax.tree_util.tree_map(jnp.zeros_like, first.carry))
+    assert abs(float(wrong["value_loss"]) - want) > 1e-2 * want  # measured: 6 % apart
 
 
 def test_gaussian_log_prob_matches_the_formula():
@@ -297,8 +327,24 @@ def test_rollout_samples_episodes_started_after_the_decision_up_to_the_quota(tin
     assert done.sum(0).min() >= 3  # every environment ended several episodes (7-step limit, 23 steps)
     np.testing.assert_array_equal(np.asarray(new.sampled), np.maximum(want, 0))
     assert int(stats["sample_episodes"]) == sum(max(w, 0) for w in want)
-    assert 0 <= int(stats["sample_successes"]) <= int(stats["sample_episodes"])
+    assert int(stats["successes"]) == 0 and int(stats["sample_successes"]) == 0  # no episode reaches its goal
     assert np.all(np.asarray(new.sample_armed))
+
+
+def test_the_sample_skips_the_end_of_an_episode_begun_before_the_decision_and_counts_its_successes(tiny_rollout):
+    """A goal radius larger than the map: every episode succeeds on its first step, so each of the 23 steps
+    ends one. With a quota above that, an armed environment gives all 23 to the sample, one whose running
+    episode began before the decision 22 (that episode's end is skipped), and every one is a success."""
+    ep = tiny_rollout.env_params
+    forced = ep._replace(robot=ep.robot._replace(goal_radius=jnp.full_like(ep.robot.goal_radius, 50.0)))
+    armed0 = np.array([False, True, False, True, True, False])
+    state = tiny_rollout.state._replace(sample_armed=jnp.asarray(armed0))
+    new, traj, _, stats = tiny_rollout.run(state, _hyper(), ROLLOUT_STEPS + 5, forced)
+    assert np.all(np.asarray(traj.done))
+    want = np.where(armed0, ROLLOUT_STEPS, ROLLOUT_STEPS - 1)
+    np.testing.assert_array_equal(np.asarray(new.sampled), want)
+    assert int(stats["successes"]) == int(stats["episodes"]) == 6 * ROLLOUT_STEPS
+    assert int(stats["sample_episodes"]) == int(stats["sample_successes"]) == want.sum()
 
 
 def test_curriculum_steps_back_only_when_enabled():

@@ -36,7 +36,7 @@ START, MIXED, OUTDOOR = "agent 1 (r, update 4)", "agent 1 (r_s7mixed, update {})
 
 
 def office_successes():
-    return {(START, "map_office"): [1, 0, 0, 0],  # 0.25
+    return {(START, "map_office"): [0, 0, 0, 0],  # 0.0: no other run has it
             (MIXED.format(8), "map_office"): [1, 0, 0, 0],  # 0.25: level with the outdoor run at update 8
             (MIXED.format(12), "map_office"): [1, 1, 1, 0],  # 0.75, the final
             (OUTDOOR.format(8), "map_office"): [1, 0, 0, 0],  # 0.25
@@ -45,8 +45,8 @@ def office_successes():
 
 def scenario_successes():
     # obs5 has 2 episodes, obs20 4: each checkpoint's figure is the mean of the two scenarios' rates
-    # (the start: (1 + 0) / 2 = 0.5, where pooling the 6 episodes would give 2 / 6)
-    return {(START, "obs5"): [1, 1], (START, "obs20"): [0, 0, 0, 0],  # 0.5
+    # (the start: (0 + 0.75) / 2 = 0.375, no other run's, where pooling the 6 episodes would give 3 / 6)
+    return {(START, "obs5"): [0, 0], (START, "obs20"): [1, 1, 1, 0],  # 0.375
             (MIXED.format(8), "obs5"): [1, 1], (MIXED.format(8), "obs20"): [1, 1, 0, 0],  # 0.75
             (MIXED.format(12), "obs5"): [1, 0], (MIXED.format(12), "obs20"): [0, 0, 0, 0],  # 0.25
             (OUTDOOR.format(8), "obs5"): [1, 1], (OUTDOOR.format(8), "obs20"): [0, 0, 0, 0],  # 0.5
@@ -60,7 +60,7 @@ def test_a_pair_by_hand(tmp_path, capsys):
     assert pair.roles == table.Roles("agent 1 (r)", 4, "agent 1 (r_s7mixed)", "agent 1 (r_12M)")
 
     o = pair.office
-    assert o.scenarios == ("map_office",) and o.start == 0.25
+    assert o.scenarios == ("map_office",) and o.start == 0.0
     assert (o.mixed.checkpoints, o.mixed.mean, o.mixed.low, o.mixed.high) == (2, 0.5, 0.25, 0.75)
     assert (o.outdoor.checkpoints, o.outdoor.mean, o.outdoor.low, o.outdoor.high) == (2, 0.25, 0.25, 0.25)
     assert (o.ahead, o.behind) == (1, 0)  # level at update 8, ahead at 12
@@ -69,7 +69,7 @@ def test_a_pair_by_hand(tmp_path, capsys):
     assert o.finals == table.Finals(12, 4, 0.75, 0.25, 2, 0, 0.5)
 
     s = pair.scenarios
-    assert s.scenarios == ("obs20", "obs5") and s.start == 0.5
+    assert s.scenarios == ("obs20", "obs5") and s.start == 0.375
     assert (s.mixed.mean, s.mixed.low, s.mixed.high) == (0.5, 0.25, 0.75)
     assert (s.outdoor.mean, s.outdoor.low, s.outdoor.high) == (0.75, 0.5, 1.0)
     assert (s.ahead, s.behind) == (1, 1)
@@ -80,8 +80,8 @@ def test_a_pair_by_hand(tmp_path, capsys):
     figure = tmp_path / "fig" / "pairs.png"
     assert table.main(["--pair", str(scenarios), str(office), "--out", str(figure)]) == 0
     captured = capsys.readouterr()
-    assert ("| agent 1 (r) @ 4 → 12, 2 checkpoints: mixed _s7mixed, outdoor _12M | 0.25 | 0.50 (0.25–0.75) | "
-            "0.25 (0.25–0.25) | 1 of 2 (1 level) | 0.750 / 0.250 (2 / 0, p 0.5) | 0.50 | 0.50 (0.25–0.75) | "
+    assert ("| agent 1 (r) @ 4 → 12, 2 checkpoints: mixed _s7mixed, outdoor _12M | 0.00 | 0.50 (0.25–0.75) | "
+            "0.25 (0.25–0.25) | 1 of 2 (1 level) | 0.750 / 0.250 (2 / 0, p 0.5) | 0.38 | 0.50 (0.25–0.75) | "
             "0.75 (0.50–1.00) | 1 of 2 | 0.167 / 1.000 (0 / 5, p 0.062) |") in captured.out
     assert "office floor: mixed minus outdoor, mean over the checkpoints: +0.250; the mixed run ahead on average " \
         "in 1 of 1 pairs, mean gap +0.250" in captured.out
@@ -102,10 +102,10 @@ def test_a_pair_by_hand(tmp_path, capsys):
     office_panel, scenario_panel = drawn.values()
     # row 0 the first pair (mixed above, outdoor below the row's line), row 1 the second
     assert office_panel["mixed 0"] == ([0.5], [0.15]) and office_panel["mixed range 0"] == ([0.25, 0.75], [0.15, 0.15])
-    assert office_panel["outdoor 0"] == ([0.25], [-0.15]) and office_panel["start 0"] == ([0.25], [0])
+    assert office_panel["outdoor 0"] == ([0.25], [-0.15]) and office_panel["start 0"] == ([0.0], [0])
     assert office_panel["outdoor range 1"] == ([0.25, 0.75], [0.85, 0.85])
     assert scenario_panel["mixed 0"] == ([0.5], [0.15]) and scenario_panel["outdoor 0"] == ([0.75], [-0.15])
-    assert scenario_panel["start 1"] == ([0.5], [1])
+    assert scenario_panel["start 1"] == ([0.375], [1])
 
 
 def test_roles_from_the_run_names():

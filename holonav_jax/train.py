@@ -46,7 +46,7 @@ from holonav_jax.cli import UsageError
 from holonav_jax.rewards import TERMS
 from holonav_jax.run_csv import read_whole_rows
 from holonav_jax.run_folder import CHECKPOINT_DIR, CONFIG_FILE, saved_checkpoints
-from holonav_jax.train_config import PRESETS, TrainConfig, validate
+from holonav_jax.train_config import PRESETS, RUN_BOOKKEEPING, TrainConfig, validate
 
 RESUME_KEYS = ("total_steps", "progress", "resume")
 # What a run started from another's checkpoint cannot set: they decide the state it takes over.
@@ -57,9 +57,9 @@ INIT_FROM_KEPT_KEYS = ("curriculum.start_stage", "ppo.anneal_learning_rate")
 # With annealing on, the schedule's position is the optimizer's step count, taken over from the source:
 # other optimizer steps per update would put it elsewhere (fewer epochs: the rate would already be 0).
 INIT_FROM_ANNEALED_KEYS = ("ppo.epochs", "ppo.num_minibatches")
-# Settings that are not part of what a run computes: left out of the "changed settings" a start reports.
-NOT_COMPUTED_KEYS = ("name", "runs_dir", "resume", "init_from", "init_stage", "init_stream", "progress",
-                     "total_steps", "checkpoint_every", "keep_checkpoints")  # init_*: the start reports its own line
+# Settings that are not part of what a run computes: left out of the "changed settings" a start reports
+# (the bookkeeping but the seed; init_*: the start reports its own line).
+NOT_COMPUTED_KEYS = tuple(key for key in RUN_BOOKKEEPING if key != "seed")
 METRICS_FILE, STAGES_FILE = "metrics.csv", "stage_history.csv"
 STAGE_COLUMNS = ["seed", "update", "env_steps", "from_stage", "to_stage"]
 LOCK_FILE = ".lock"  # held (flock) by the process training into the folder

@@ -17,6 +17,13 @@ import os
 
 from holonav_jax.config import NUM_STAGES, EnvConfig, check_finite
 
+# The settings of a run's bookkeeping: where it writes and logs, how often it saves, which keys it starts
+# from, where it starts. No compiled program reads them (tests/test_train.py lowers the chunk and the init
+# of a config changed in every one of them), so runs in one process whose configs differ in them only share
+# one traced and compiled copy of each program (`trainer._shared`).
+RUN_BOOKKEEPING = ("seed", "total_steps", "checkpoint_every", "keep_checkpoints", "runs_dir", "name", "resume",
+                   "init_from", "init_stage", "init_stream", "progress")
+
 
 @dataclasses.dataclass(frozen=True)
 class NetworkConfig:

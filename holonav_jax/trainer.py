@@ -27,16 +27,10 @@ from holonav_jax.checkpoint import leaf_name
 from holonav_jax.curriculum import CurriculumState
 from holonav_jax.env import EnvParams, NavEnv
 from holonav_jax.ppo import RolloutState
-from holonav_jax.train_config import TrainConfig
+from holonav_jax.train_config import RUN_BOOKKEEPING, TrainConfig
 
 ENV_AXIS = "env"
 
-# The settings of a run's bookkeeping: where it writes and logs, how often it saves, which keys it starts
-# from, where it starts. No compiled program reads them (tests/test_train.py lowers the chunk and the init
-# of a config changed in every one of them), so runs in one process whose configs differ in them only share
-# one traced and compiled copy of each program (`_shared`).
-RUN_BOOKKEEPING = ("seed", "total_steps", "checkpoint_every", "keep_checkpoints", "runs_dir", "name", "resume",
-                   "init_from", "init_stage", "init_stream", "progress")
 SHARED_PROGRAMS_KEPT = 16  # jitted programs `_shared` keeps, the least recently used dropped first
 
 

@@ -1177,11 +1177,12 @@ def test_init_from_trains_with_the_new_numbers(cli_runs, tmp_path, capsys):
     assert int(np.asarray(frozen.update).max()) == start + 2
 
 
-def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tmp_path, capsys):
+def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tiny_program, tmp_path, capsys):
     """`init_from=... init_stage=3`: the new run's first checkpoint and every update it trains are in
     stage 3, its stage history records the move of each seed at the checkpoint's update, its config the
-    setting; a later init_from from it does not move again unless asked, and asked to move within stage 3
-    on a changed table, gets that table's levels at once."""
+    setting; resumed, it trains on from its last checkpoint without moving again; a later init_from from
+    it does not move again unless asked, and asked to move within stage 3 on a changed table, gets that
+    table's levels at once."""
     from holonav_jax import checkpoint
     root, _ = cli_runs
     source = root / "straight"
@@ -1209,6 +1210,24 @@ def test_init_stage_starts_the_new_run_in_that_stage(cli_runs, tmp_path, capsys)
     assert np.all(np.asarray(first.env_params.stage) == 3)
     assert np.all(np.asarray(first.env_params.pool.levels.stage) == 3)
     assert np.any(np.asarray(first.env_params.pool.levels.occupied) != np.asarray(first.env_params.pool.levels.known))
+    # Resumed, it trains on from its last checkpoint as the chunk does from it (the in-process oracle): the
+    # move is not done again, and the stage history keeps its two rows.
+    end = _saved(run)[-1]
+    assert end == start + 2
+    assert train.main([f"resume={run}", f"total_steps={(end + 2) * 256}"]) == 0
+    with (run / train.STAGES_FILE).open() as f:
+        assert len(list(csv.DictReader(f))) == SEEDS
+    store = checkpoint.Store(run / "checkpoints", 3)
+    last = store.restore(end, abstract, trainer.state_shardings(prog, abstract))
+    store.close()
+    tiny, _, chunk, _ = tiny_program
+    _, metrics = chunk(last)
+    oracle = tmp_path / "oracle"
+    oracle.mkdir()
+    train.CsvLog(oracle / train.METRICS_FILE, train.METRIC_COLUMNS, None).append(
+        train.metric_rows(tiny.cfg, jax.device_get(metrics), end, steps_per_s=0.0))
+    resumed = [r for r in _without_timing(read_metrics(run)) if int(r["update"]) > end]
+    assert resumed == _without_timing(read_metrics(oracle)) and len(resumed) == 2 * SEEDS
     assert train.resolve([f"init_from={run}", "name=next", f"runs_dir={tmp_path}"], 1)[0].init_stage == 0
     # Moved again within stage 3, with stage 3's unknown obstacles taken out of the table: the pool is drawn
     # from the new table at once, and the stage history records no switch.

@@ -63,6 +63,15 @@ def full_scan(params, level_id, pose, circles):
     return np.asarray(jitted.scan(0.1, 360, 3.5, True)(occupied, pose, circles))
 
 
+def goal_in_robot_frame(pose, goal):
+    """Numpy oracle of the goal block (obs[360:362]): metres to the goal and its bearing from the heading,
+    counter-clockwise positive, wrapped to [-pi, pi) as `observations.polar` documents."""
+    x, y, theta = np.asarray(pose, np.float64)
+    gx, gy = np.asarray(goal, np.float64)
+    bearing = (math.atan2(gy - y, gx - x) - theta + math.pi) % (2 * math.pi) - math.pi
+    return np.array([math.hypot(gx - x, gy - y), bearing])
+
+
 # ------------------------------------------------------------------------------------- reset / step
 def test_reset_observation_is_the_scan_at_the_start(env7):
     env, params = env7
@@ -75,12 +84,16 @@ def test_reset_observation_is_the_scan_at_the_start(env7):
         np.testing.assert_allclose(obs[i, :360], scan, atol=1e-5)  # cached static scan + crowd == full scan
         goal = levels.goal[lid]
         assert float(obs[i, 360]) == pytest.approx(math.dist(np.asarray(goal), np.asarray(state.pose[i, :2])), rel=1e-5)
+        # The bearing too, in the frame of the start heading (random, not 0, in every level).
+        assert abs(float(state.pose[i, 2])) > 0.1
+        np.testing.assert_allclose(obs[i, 360:362], goal_in_robot_frame(state.pose[i], goal), rtol=1e-5, atol=1e-5)
 
 
 def test_step_observation_matches_the_oracle_laser(env7):
     env, params = env7
     obs, state = batch_reset(env, params, 1, seed=3)
     state = jax.tree_util.tree_map(lambda a: a[0], state)
+    start = np.asarray(state.pose, np.float64)
     key = jax.random.PRNGKey(7)
     for _ in range(5):
         key, k = jax.random.split(key)
@@ -89,6 +102,13 @@ def test_step_observation_matches_the_oracle_laser(env7):
     circles = np.asarray(state.crowd.circles())
     want = oracles.laser(occupied, 0.1, np.asarray(state.pose, np.float64), 360, 3.5, circles.astype(np.float64))
     np.testing.assert_allclose(obs[:360], want, atol=1e-3)
+    # The goal in the frame of the turned robot: 5 steps at 0.4 rad/s of dt = 0.1 s turned it 0.2 rad (no
+    # auto-reset happened in between).
+    assert int(state.step) == 5
+    turned = (float(state.pose[2]) - start[2] + math.pi) % (2 * math.pi) - math.pi
+    assert turned == pytest.approx(5 * 0.4 * float(params.robot.dt), abs=1e-5)
+    goal = params.pool.levels.goal[state.level_id]
+    np.testing.assert_allclose(obs[360:362], goal_in_robot_frame(state.pose, goal), rtol=1e-5, atol=1e-5)
 
 
 def _expected_reward_terms(w, occupied, res, before, after, command, info):

@@ -52,8 +52,22 @@ def test_agent_one_sees_subgoal_and_waypoints_of_the_level_plan(env1):
     def polar(p):
         return math.hypot(p[0] - x, p[1] - y), (math.atan2(p[1] - y, p[0] - x) - th + math.pi) % (2 * math.pi) - math.pi
 
+    np.testing.assert_allclose(obs[360:362], polar(np.asarray(params.pool.levels.goal[lid])), atol=1e-4)
     np.testing.assert_allclose(obs[362:364], polar(sub), atol=1e-4)
     np.testing.assert_allclose(obs[364:464].reshape(50, 2), [polar(path[j]) for j in idx], atol=1e-4)
+
+
+def test_goal_bearing_by_hand():
+    """The goal block of a robot at (1, 2) facing +y (heading pi/2), by hand: the bearing is counted
+    counter-clockwise from the heading (a goal on the robot's left is +pi/2) and wrapped to [-pi, pi), so
+    a goal just left of straight behind is near +pi and one just right of it near -pi."""
+    pose = jnp.array([1.0, 2.0, math.pi / 2])
+    goals = jnp.array([[1.0, 5.0], [-2.0, 2.0], [4.0, 2.0], [2.0, 3.0], [0.99, -1.0], [1.01, -1.0]])
+    seen = jax.jit(jax.vmap(lambda g: observations.observe(2, jnp.zeros(360), pose, g)[360:362]))(goals)
+    behind = math.atan2(0.01, 3.0)  # off straight behind, 3 m away
+    want = [[3.0, 0.0], [3.0, math.pi / 2], [3.0, -math.pi / 2], [math.sqrt(2), -math.pi / 4],
+            [math.hypot(0.01, 3.0), math.pi - behind], [math.hypot(0.01, 3.0), -math.pi + behind]]
+    np.testing.assert_allclose(seen, want, atol=1e-5)
 
 
 def test_plan_length_feature_for_agents_three_and_five():

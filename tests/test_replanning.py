@@ -94,19 +94,33 @@ def test_the_way_left_is_the_plan_then_the_field_or_the_straight_line_where_the_
     assert left(one, 1, False) == pytest.approx(float(field[0, 0]), abs=1e-5)  # where the field has a way
 
 
-def _detour_pose(params, lid, min_plan_distance):
-    """A free pose (clearance > 0.6 m, reachable) at least `min_plan_distance` from the level's plan."""
+def _detour_pose(params, lid, min_plan_distance, max_plan_distance=np.inf, search_window=None):
+    """A free pose (clearance > 0.6 m, reachable) at least `min_plan_distance` (and at most
+    `max_plan_distance`) from the level's plan: from its nearest point, or with `search_window`, from the
+    nearest of its first `search_window` points (see `_plan_distance`)."""
     levels = params.pool.levels
     res = RES
     dist = np.asarray(levels.distance[lid])
     field = np.asarray(levels.plan_field[lid])
-    plan = np.asarray(levels.plan[lid])[: int(levels.plan_length[lid])]
+    plan = np.asarray(levels.plan[lid])[: int(levels.plan_length[lid])][:search_window]
     rows, cols = np.nonzero((dist > 0.6) & np.isfinite(field) & (field > 3.0))
     centres = np.stack([(cols + 0.5) * res, (rows + 0.5) * res], 1)
-    away = np.min(np.linalg.norm(centres[:, None] - plan[None], axis=2), axis=1)
-    k = int(np.argmax(away >= min_plan_distance))
-    assert away[k] >= min_plan_distance, "no pose far enough from the plan in this level"
+    # With a window, from the pose itself (0.036 m off its cell's centre), as `_plan_distance` measures.
+    offset = np.zeros(2) if search_window is None else np.array([0.02, -0.03])
+    away = np.min(np.linalg.norm(centres[:, None] + offset - plan[None], axis=2), axis=1)
+    fits = (away >= min_plan_distance) & (away <= max_plan_distance)
+    k = int(np.argmax(fits))
+    assert fits[k], "no pose at that distance from the plan in this level"
     return np.array([centres[k, 0] + 0.02, centres[k, 1] - 0.03, 0.4], np.float32), (rows[k], cols[k])
+
+
+def _plan_distance(params, lid, xy, search_window):
+    """Metres from `xy` to the level's plan as the re-plan test of `NavEnv.step_env` measures them right
+    after a reset (plan index 0): to the nearest of the plan's first `search_window` points (the search
+    window starts `search_behind` points before the index, clipped to 0), not to its segments."""
+    levels = params.pool.levels
+    plan = np.asarray(levels.plan[lid], np.float64)[: int(levels.plan_length[lid])][:search_window]
+    return float(np.min(np.hypot(*(plan - np.asarray(xy, np.float64)).T)))
 
 
 def test_forced_detour_replans_from_the_robot(env1):
@@ -157,6 +171,47 @@ def test_no_replan_within_the_distance(env1):
     _, state, *_, info = jitted.step_env(env)(jax.random.PRNGKey(0), state, jnp.array([0.3, 0.0]), params)
     assert not bool(info["replanned"]) and not bool(state.plan.tracing)
     np.testing.assert_array_equal(state.plan.points, params.pool.levels.plan[state.level_id])
+
+
+def test_replans_beyond_the_replan_distance_only(env1):
+    """Right after a reset, the robot pushed to 0.85-0.95 m from its plan keeps the plan and to 1.05-1.15 m
+    re-plans from its cell (default `replan_distance` 1 m). The threshold is the params' number: 2 cm above
+    the pose's distance keeps the plan, 2 cm below re-plans, and exactly the env's own (float32) distance
+    keeps it (re-plan only *beyond* the distance); raised to 1.6 m, a 1.5 m detour keeps the plan.
+    Distances from numpy over the plan points the env searches."""
+    env, params = env1
+    cfg = env.config
+    assert cfg.plan.replan_distance == 1.0 and float(params.replan_distance) == 1.0
+    step = jitted.step_env(env)
+    _, state = jitted.reset(env)(jax.random.PRNGKey(11), params)
+    lid = int(state.level_id)
+    plan = np.asarray(state.plan.points)
+    window = cfg.plan.search_window
+
+    def replans(pose, cell, replan_distance=None):
+        p = params if replan_distance is None else params._replace(replan_distance=jnp.float32(replan_distance))
+        _, after, _, terminated, _, info = step(jax.random.PRNGKey(0), state._replace(pose=jnp.asarray(pose)),
+                                                jnp.zeros(2), p)
+        assert not bool(terminated)
+        if bool(info["replanned"]):  # the new plan starts at the robot's cell
+            np.testing.assert_allclose(after.plan.points[0], (np.array(cell[::-1]) + 0.5) * RES, atol=1e-6)
+        else:  # the plan kept, the distance to it as the oracle measures it
+            np.testing.assert_array_equal(after.plan.points, plan)
+            assert float(after.plan_distance) == pytest.approx(_plan_distance(params, lid, pose[:2], window),
+                                                               abs=1e-5)
+        return bool(info["replanned"]), after
+
+    for lo, hi, want in ((0.85, 0.95, False), (1.05, 1.15, True)):
+        pose, cell = _detour_pose(params, lid, lo, hi, search_window=window)
+        d = _plan_distance(params, lid, pose[:2], window)
+        assert lo <= d <= hi
+        assert replans(pose, cell)[0] == want, d
+        assert not replans(pose, cell, d + 0.02)[0] and replans(pose, cell, d - 0.02)[0], d
+        after = replans(pose, cell, d + 0.02)[1]
+        assert not replans(pose, cell, np.float32(after.plan_distance))[0], d  # at the threshold exactly
+
+    pose, cell = _detour_pose(params, lid, 1.5, 1.55, search_window=window)
+    assert replans(pose, cell)[0] and not replans(pose, cell, 1.6)[0]
 
 
 def _wrap(a):

@@ -9,7 +9,7 @@ the new stage (the trainer also restarts every episode, since their levels are g
 
 Why not simply the first `min_episodes` episodes to finish: after a switch every episode starts at
 once, and the first 200 of 512 to end are the short ones, mostly quick successes. With that rule (this
-project's until 2026-12-14) a run passed stages 3 and 4 two updates after entering them. An episode
+project's until 2026-12-14) a run passed stages 3, 4 and 5 within two updates of entering each. An episode
 already running at a decision is left out for the same reason (the one in progress is biased long).
 """
 

@@ -9,8 +9,10 @@ each folder's eval_config.yaml; a mismatch exits with status 2 and names the set
 scenario they share ran on the same map files (their sha256, recorded since 2026-12-18). Folders written
 before 2026-12-17 have no eval_config.yaml: they are merged with a note, as their settings cannot be
 checked (and their min_clearance was capped at 0.4 m). Writes `results.csv`, `results.md`,
-`bars_<metric>.png` and `eval_config.yaml` (the shared settings, when every folder has them) into
-`--out`, and `episodes.csv` when every folder has one; an `--out` that holds earlier results is refused.
+`bars_<metric>.png` and `eval_config.yaml` (the settings the folders that have them share, with
+`unchecked_from` naming the folders that had none, so a later merge or pairing still checks the rest)
+into `--out`, and `episodes.csv` when every folder has one; an `--out` that holds earlier results is
+refused, and on an error nothing is left in it (the outputs are staged as `evaluate` stages its own).
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ import sys
 from pathlib import Path
 
 from holonav_jax import evaluate
+
+UNCHECKED_FROM = "unchecked_from"  # eval_config.yaml: the merged folders whose settings were not recorded
 
 
 def read_csv(path: Path) -> list[dict]:
@@ -66,7 +70,13 @@ def main(argv=None) -> int:
     unchecked = [str(folder) for folder, s in settings.items() if s is None]
     if unchecked:
         print(f"note: {', '.join(unchecked)} have no {evaluate.SETTINGS_FILE} (evaluated before 2026-12-17): their "
-              "max_steps and clearance_reach cannot be checked, and their min_clearance was capped at 0.4 m")
+              "max_steps and clearance_reach cannot be checked, and their min_clearance was capped at 0.4 m",
+              file=sys.stderr)
+    inherited = [f for s in checked.values() for f in s.get(UNCHECKED_FROM) or []]  # merged into an input before
+    if inherited:
+        print(f"note: the inputs hold results of {', '.join(inherited)}, merged without {evaluate.SETTINGS_FILE}: "
+              "their settings are not checked", file=sys.stderr)
+    unchecked += inherited
     planners = list(dict.fromkeys(r["planner"] for r in rows))
     known = evaluate.scenarios_lib.SCENARIOS
     scenario_names = [s for s in known if any(r["scenario"] == s for r in rows)]
@@ -75,29 +85,33 @@ def main(argv=None) -> int:
     if len(set(counts.values())) > 1:
         print(f"error: the runs used different episode counts: {sorted(set(counts.values()))}", file=sys.stderr)
         return 2
-    missing = [(p, s) for p in planners for s in scenario_names if (p, s) not in counts]
+    present = {(r["planner"], r["scenario"], r["metric"]) for r in rows}
+    missing = [(p, s, m) for p in planners for s in scenario_names for m in evaluate.METRICS
+               if (p, s, m) not in present]
     if missing:
-        print(f"error: no results for {missing}", file=sys.stderr)
+        print(f"error: no results for {missing[:5]}{' ...' if len(missing) > 5 else ''} ({len(missing)} planner, "
+              "scenario and metric rows missing)", file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
-    evaluate.write_results(args.out, rows)
     have_episodes = [(folder / "episodes.csv").is_file() for folder in args.folders]
-    if all(have_episodes):
-        evaluate.write_episodes(args.out, [r for folder in args.folders for r in read_csv(folder / "episodes.csv")])
-    elif any(have_episodes):
-        print("note: not every folder has episodes.csv (older evaluations wrote none); merged results.csv only")
-    if not unchecked:
-        first = next(iter(checked.values()))
-        hashes = {name: h for s in checked.values() for name, h in (s.get(evaluate.MAP_HASHES) or {}).items()}
-        evaluate.write_settings(args.out, {**{k: first.get(k) for k in evaluate.COMPARABLE_SETTINGS},
-                                           "episodes": int(next(iter(counts.values()))),
-                                           **({evaluate.MAP_HASHES: hashes} if hashes else {}),
-                                           "merged_from": [str(f) for f in args.folders]})
-    (args.out / "results.md").write_text(evaluate.markdown(rows, planners, scenario_names))
-    evaluate.bar_charts(args.out, rows, planners, scenario_names)
+    with evaluate.staged_output(args.out, replace=False) as staging:
+        evaluate.write_results(staging, rows)
+        if all(have_episodes):
+            evaluate.write_episodes(staging, [r for folder in args.folders for r in read_csv(folder / "episodes.csv")])
+        elif any(have_episodes):
+            print("note: not every folder has episodes.csv (older evaluations wrote none); merged results.csv only",
+                  file=sys.stderr)
+        if checked:
+            first = next(iter(checked.values()))
+            hashes = {name: h for s in checked.values() for name, h in (s.get(evaluate.MAP_HASHES) or {}).items()}
+            evaluate.write_settings(staging, {**{k: first.get(k) for k in evaluate.COMPARABLE_SETTINGS},
+                                              "episodes": int(next(iter(counts.values()))),
+                                              **({evaluate.MAP_HASHES: hashes} if hashes else {}),
+                                              "merged_from": [str(f) for f in args.folders],
+                                              **({UNCHECKED_FROM: unchecked} if unchecked else {})})
+        (staging / "results.md").write_text(evaluate.markdown(rows, planners, scenario_names))
+        evaluate.bar_charts(staging, rows, planners, scenario_names)
     print(f"merged {len(planners)} planners x {len(scenario_names)} scenarios -> {args.out}")
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

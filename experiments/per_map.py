@@ -13,7 +13,9 @@ timeouts means the robot wandered); then the planner's row over all maps.
 
 Evaluations written before 2026-12-18 have no `map` column: a built-in scenario's episodes then get
 episode % its own number of maps, and those of a ROS map scenario episode % `--maps N`, the evaluation's
-own rule (`scenarios.episode_levels`). Bad input exits with status 2 and a message.
+own rule (`scenarios.episode_levels`). Evaluations whose settings differ (another map file under the same
+scenario name, max_steps, ...: evaluate.settings_conflict, as merge_eval and paired_eval check) are
+refused. Bad input exits with status 2 and a message.
 """
 
 from __future__ import annotations
@@ -104,6 +106,18 @@ def per_map(rows: list[dict], scenarios: list[str] | None = None) -> list[MapRow
     return out
 
 
+def check_settings(paths: list[Path]) -> None:
+    """InputError if the evaluations' settings make their episodes incomparable (what merge_eval and
+    paired_eval refuse: another map under the same scenario name, so other start-goal pairs behind the same
+    map numbers, other goal distances, max_steps, ...)."""
+    from holonav_jax import evaluate
+
+    folders = [path if path.is_dir() else path.parent for path in paths]
+    conflict = evaluate.settings_conflict({folder: evaluate.read_settings(folder) for folder in dict.fromkeys(folders)})
+    if conflict:
+        raise InputError(conflict)
+
+
 def markdown(rows: list[MapRow]) -> str:
     """One table per scenario."""
     lines = []
@@ -129,6 +143,7 @@ def main(argv=None) -> int:
         if args.maps is not None and args.maps < 1:
             raise InputError(f"--maps must be at least 1, got {args.maps}")
         episodes = read_rows(args.paths, args.maps)
+        check_settings(args.paths)
         if not episodes:
             raise InputError(f"no episodes in {', '.join(map(str, args.paths))}")
         rows = per_map(episodes, args.scenario)

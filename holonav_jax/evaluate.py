@@ -864,6 +864,9 @@ def parse(argv: Sequence[str]) -> EvalConfig:
     if not 0 < cfg.map_goal_distance_min <= cfg.map_goal_distance_max:
         raise UsageError(f"map_goal_distance_min: need 0 < map_goal_distance_min <= map_goal_distance_max, got "
                          f"{cfg.map_goal_distance_min}, {cfg.map_goal_distance_max}")
+    if cfg.map_goal_distance_min <= cfg.env.robot.goal_radius:  # a start inside the goal disc: an instant success
+        raise UsageError(f"map_goal_distance_min: must be above env.robot.goal_radius ({cfg.env.robot.goal_radius} m), "
+                         f"got {cfg.map_goal_distance_min}")
     try:
         scenario_list = scenarios_lib.resolve(cfg.scenarios, map_settings(cfg))
         for scenario in scenario_list:

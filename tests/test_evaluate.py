@@ -298,9 +298,31 @@ def test_merge_refuses_results_of_other_settings(cli_out, tmp_path, capsys):
     capsys.readouterr()
     shutil.rmtree(tmp_path / "merged")
     (other / evaluate.SETTINGS_FILE).unlink()
-    assert merge_eval.main([str(out), str(other), "--out", str(tmp_path / "merged")]) == 0
-    assert f"{other} have no eval_config.yaml" in capsys.readouterr().out
-    assert not (tmp_path / "merged" / evaluate.SETTINGS_FILE).exists()
+    merged = tmp_path / "merged"
+    assert merge_eval.main([str(out), str(other), "--out", str(merged)]) == 0
+    assert f"{other} have no eval_config.yaml" in capsys.readouterr().err
+    # the merged folder keeps the settings of the folder that had them, and names the one that had none ...
+    recorded_merge = yaml.safe_load((merged / evaluate.SETTINGS_FILE).read_text())
+    assert recorded_merge["clearance_reach"] == evaluate.CLEARANCE_REACH
+    assert recorded_merge["unchecked_from"] == [str(other)]
+    # ... so merged again with results of another clearance_reach it is refused, and with comparable ones
+    # the note carries on
+    fourth = tmp_path / "fourth"
+    shutil.copytree(out, fourth, ignore=shutil.ignore_patterns("*.png"))
+    for name in ("results.csv", "episodes.csv"):
+        (fourth / name).write_text((out / name).read_text().replace("DWA", "DWA 4").replace("MPPI (MPC)", "MPPI 4"))
+    evaluate.write_settings(fourth, {**evaluate.read_settings(out), "clearance_reach": 2.0})
+    assert merge_eval.main([str(merged), str(fourth), "--out", str(tmp_path / "again")]) == 2
+    assert "clearance_reach differs" in capsys.readouterr().err and not (tmp_path / "again").exists()
+    evaluate.write_settings(fourth, evaluate.read_settings(out))
+    assert merge_eval.main([str(merged), str(fourth), "--out", str(tmp_path / "again")]) == 0
+    assert f"the inputs hold results of {other}, merged without" in capsys.readouterr().err
+    assert yaml.safe_load((tmp_path / "again" / evaluate.SETTINGS_FILE).read_text())["unchecked_from"] == [str(other)]
+    # a folder without one of the metrics' rows is refused, and nothing is left behind
+    rows = (fourth / "results.csv").read_text().splitlines()
+    (fourth / "results.csv").write_text("\n".join(r for r in rows if ",collisions," not in r) + "\n")
+    assert merge_eval.main([str(out), str(fourth), "--out", str(tmp_path / "partial")]) == 2
+    assert "metric rows missing" in capsys.readouterr().err and not (tmp_path / "partial").exists()
 
 
 def _files(folder: Path) -> dict[str, bytes]:
@@ -424,7 +446,9 @@ def test_a_bad_ros_map_scenario_exits_2_naming_it(tmp_path, capsys):
                        ([f"scenarios=map:{tmp_path / 'hall.yaml'}"],
                         "101 x 2.5 m (2020 x 50 cells of 0.05 m), larger than the largest evaluation square, 100 m"),
                        ([f"scenarios=map:{fine}", "map_dynamic=50"], "map_dynamic"),
-                       ([f"scenarios=map:{fine}", "map_goal_distance_min=12"], "map_goal_distance_min")):
+                       ([f"scenarios=map:{fine}", "map_goal_distance_min=12"], "map_goal_distance_min"),
+                       ([f"scenarios=map:{fine}", "map_goal_distance_min=0.3"],  # starts inside the goal disc
+                        "map_goal_distance_min: must be above env.robot.goal_radius (0.3 m), got 0.3")):
         # (one cheap planner and episode, in case one of them did run)
         assert evaluate.main([*args, "planners=dwa", "episodes=1", "max_steps=2", f"out={tmp_path / 'x'}"]) == 2
         assert name in capsys.readouterr().err

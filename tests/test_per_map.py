@@ -72,3 +72,25 @@ def test_an_evaluation_passed_twice_is_refused(tmp_path, capsys):
     with pytest.raises(per_map.InputError, match=r"episode 0 of 'A' on office is in .*episodes.csv and in"):
         per_map.read_rows([path, tmp_path], None)
     assert per_map.main([str(path), str(path)]) == 2 and "pass each evaluation once" in capsys.readouterr().err
+
+
+def test_evaluations_of_other_settings_or_maps_are_refused(tmp_path, capsys):
+    """Two folders of one ROS map scenario whose map files differ (their sha256): the same map numbers are
+    other start-goal pairs, so they are not tallied together (exit 2); with the same settings they are."""
+    from holonav_jax import evaluate
+
+    settings = {"max_steps": 600, "episodes": 3, evaluate.MAP_HASHES: {"office": "aa"}}
+    first, second = tmp_path / "first", tmp_path / "second"
+    for folder, planner in ((first, "A"), (second, "B")):
+        folder.mkdir()
+        _write(folder / "episodes.csv", [(planner, *r[1:]) for r in EPISODES if r[1] == "office"])
+    evaluate.write_settings(first, settings)
+    evaluate.write_settings(second, {**settings, evaluate.MAP_HASHES: {"office": "bb"}})
+    assert per_map.main([str(first), str(second)]) == 2
+    assert "scenario office ran on different map files" in capsys.readouterr().err
+    evaluate.write_settings(second, {**settings, "max_steps": 200})
+    assert per_map.main([str(first / "episodes.csv"), str(second)]) == 2
+    assert "max_steps differs" in capsys.readouterr().err
+    evaluate.write_settings(second, settings)
+    assert per_map.main([str(first), str(second)]) == 0
+    assert "| A | all | 6 |" in capsys.readouterr().out

@@ -103,9 +103,12 @@ def main(argv=None) -> int:
         if checked:
             first = next(iter(checked.values()))
             hashes = {name: h for s in checked.values() for name, h in (s.get(evaluate.MAP_HASHES) or {}).items()}
+            classic = {label: c for s in checked.values()
+                       for label, c in (s.get(evaluate.CLASSIC_SETTINGS) or {}).items()}
             evaluate.write_settings(staging, {**{k: first.get(k) for k in evaluate.COMPARABLE_SETTINGS},
                                               "episodes": int(next(iter(counts.values()))),
                                               **({evaluate.MAP_HASHES: hashes} if hashes else {}),
+                                              **({evaluate.CLASSIC_SETTINGS: classic} if classic else {}),
                                               "merged_from": [str(f) for f in args.folders],
                                               **({UNCHECKED_FROM: unchecked} if unchecked else {})})
         (staging / "results.md").write_text(evaluate.markdown(rows, planners, scenario_names))

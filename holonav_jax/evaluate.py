@@ -44,6 +44,8 @@ import contextlib
 import csv
 import dataclasses
 import functools
+import inspect
+import json
 import math
 import re
 import shutil
@@ -94,15 +96,25 @@ STAGING_PREFIX = ".evaluate-"
 # robot.STRAIGHT_TURN_RAD (rad per step), recorded since 2026-12-17 (experiments/eval_straight_threshold.py
 # changes it); folders written before it was recorded all ran on the step fixed that day, with this value.
 STRAIGHT_TURN_RAD_UNRECORDED = 1e-3
+# eval_config.yaml: {label: config} of the classic planners that ran (recorded since 2026-12-25; the
+# TEB-like planner retries rejected LM steps since 2026-12-21, one trial before), beside `code_commit`.
+CLASSIC_SETTINGS = "classic_planners"
 
 
 def _classic(module: str, preset: str | None = None) -> Callable[[Any], tuple]:
-    """env -> (prepare, init, act) of `holonav_jax.baselines.<module>` (imported when first made)."""
-    def make(env):
-        import importlib
+    """env -> (prepare, init, act) of `holonav_jax.baselines.<module>` (imported when first made); its
+    `settings()` is the planner's config as a dict (recorded in eval_config.yaml: a label such as
+    "TEB-like (JAX)" does not say which version of the planner ran)."""
+    import importlib
 
+    def config():
         planner = importlib.import_module(f"holonav_jax.baselines.{module}")
-        return planner.make(env, planner.PRESETS[preset]) if preset else planner.make(env)
+        return planner.PRESETS[preset] if preset else inspect.signature(planner.make).parameters["cfg"].default
+
+    def make(env):
+        return importlib.import_module(f"holonav_jax.baselines.{module}").make(env, config())
+
+    make.settings = lambda: json.loads(json.dumps(dataclasses.asdict(config())))  # tuples as lists, for YAML
     return make
 
 
@@ -503,6 +515,29 @@ def write_results(out: Path, rows: list[dict]) -> None:
                rows)
 
 
+def classic_settings(planners: str) -> dict[str, dict]:
+    """{label: the planner's config} of the classic planners in a `planners=` list (since 2026-12-25)."""
+    names = [p.strip() for p in planners.split(",")]
+    return {CLASSIC_PLANNERS[n][0]: CLASSIC_PLANNERS[n][1].settings() for n in dict.fromkeys(names)
+            if n in CLASSIC_PLANNERS and hasattr(CLASSIC_PLANNERS[n][1], "settings")}
+
+
+def code_commit() -> str | None:
+    """The git commit of the checkout the package runs from (with "+changes" where its tracked files
+    differ from it), or None outside a git checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("+changes" if dirty else "")
+
+
 def write_settings(out: Path, settings: dict) -> None:
     """`out/eval_config.yaml`: the settings the results in `out` were computed with."""
     import yaml
@@ -783,7 +818,8 @@ def evaluate(cfg: EvalConfig, log=print) -> list[dict]:
                               env.config.robot.dt, env.config.map.resolution)
         write_results(staging, rows)
         write_episodes(staging, episode_rows)
-        settings = {**dataclasses.asdict(cfg), "straight_turn_rad": robot.STRAIGHT_TURN_RAD}
+        settings = {**dataclasses.asdict(cfg), "straight_turn_rad": robot.STRAIGHT_TURN_RAD,
+                    CLASSIC_SETTINGS: classic_settings(cfg.planners), "code_commit": code_commit()}
         hashes = map_hashes(scenario_list)
         if hashes:
             settings[MAP_HASHES] = hashes

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
+import json
+import re
 import shutil
 from pathlib import Path
 
@@ -228,6 +231,23 @@ def test_an_earlier_evaluation_is_not_overwritten(cli_out, capsys):
     assert f"out: {out} holds an earlier evaluation (results.csv" in capsys.readouterr().err
     assert {name: (out / name).read_bytes() for name in evaluate.RESULT_FILES} == before
     assert evaluate.parse([*args, "overwrite=true"]).overwrite
+
+
+def test_the_settings_record_each_classic_planners_config_and_the_code(cli_out):
+    """eval_config.yaml names what ran: each classic planner's config under its label (a label alone does
+    not say which version of a planner it was) and the checkout's commit."""
+    from holonav_jax.baselines import dwa, mppi
+
+    out, _ = cli_out
+    recorded = yaml.safe_load((out / evaluate.SETTINGS_FILE).read_text())
+    def as_lists(cfg):  # YAML has no tuples
+        return json.loads(json.dumps(dataclasses.asdict(cfg)))
+
+    assert recorded["classic_planners"] == {"DWA": as_lists(dwa.PRESETS["arena"]),
+                                            "MPPI (MPC)": as_lists(mppi.MPPIConfig())}
+    commit = recorded["code_commit"]
+    assert commit is None or re.fullmatch(r"[0-9a-f]{40}(\+changes)?", commit)
+    assert evaluate.classic_settings("teb,teb_1trial,runs/x")["TEB-like, 1 LM trial"]["max_trials"] == 1
 
 
 def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path):

@@ -68,9 +68,11 @@ def check_settings(paths: list[Path]) -> None:
 
 def read_series(paths: list[Path], metric: str) -> dict[str, dict[str, list[Point]]]:
     """{run: {scenario: [Point, ...] by update}} of `metric` over the folders' (or files') results.csv;
-    InputError if a file is missing, holds no checkpoint rows of the metric, or two files hold the same
-    run, scenario and update."""
+    InputError if a file is missing, holds no checkpoint rows of the metric, two files hold the same run,
+    scenario and update, or a run's points on a scenario were evaluated over different episode counts (a
+    curve of 30-episode and 150-episode figures would mix two samples)."""
     series: dict[str, dict[str, dict[int, Point]]] = {}
+    episodes: dict[tuple[str, str], dict[int, int]] = {}  # (run, scenario) -> {episode count: an update}
     metrics_seen: set[str] = set()
     for path in paths:
         path = path / "results.csv" if path.is_dir() else path
@@ -87,6 +89,12 @@ def read_series(paths: list[Path], metric: str) -> dict[str, dict[str, list[Poin
                 if update in points:
                     raise InputError(f"{run}, update {update} on {row['scenario']} is in two files")
                 points[update] = Point(update, float(row["mean"]), float(row["ci_low"]), float(row["ci_high"]))
+                counts = episodes.setdefault((run, row["scenario"]), {})
+                counts.setdefault(int(row["episodes"]), update)
+                if len(counts) > 1:
+                    raise InputError(f"{run} on {row['scenario']}: evaluated over different episode counts ("
+                                     + ", ".join(f"{n} at update {u}" for n, u in counts.items())
+                                     + "): evaluate its checkpoints with one `episodes=`")
     if metric not in metrics_seen:
         raise InputError(f"--metric: {metric!r} is in none of the files (they have {', '.join(sorted(metrics_seen))})")
     if not series:

@@ -80,6 +80,10 @@ def test_bad_input_exits_2_naming_it(tmp_path, capsys):
     copy = write_results(tmp_path / "copy", ROWS[:1])
     with pytest.raises(checkpoint_curve.InputError, match="update 8 on obs5 is in two files"):
         checkpoint_curve.read_series([folder, copy], "success")
+    fewer = write_results(tmp_path / "fewer", [("agent 1 (r, update 12)", "obs5", "success", 0.9, 0.7, 1.0, 30)])
+    assert checkpoint_curve.main([str(folder), str(fewer)]) == 2
+    assert "agent 1 (r) on obs5: evaluated over different episode counts (150 at update 8, 30 at update 12)" \
+        in capsys.readouterr().err
 
 
 def test_evaluations_of_other_settings_are_not_joined(tmp_path, capsys):

@@ -179,7 +179,8 @@ def test_bad_input_exits_2_naming_the_folder(tmp_path, capsys):
     del fewer[(OUTDOOR.format(8), "map_office")]  # finals and spreads over other checkpoints
     fails(["--pair", str(scenarios), variant("fewer", fewer)],
           "the two runs kept other checkpoints after the start (mixed 8, 12; outdoor 12)")
-    short = office_successes() | {(OUTDOOR.format(12), "map_office"): [0, 1, 0]}
+    short = office_successes() | {(OUTDOOR.format(8), "map_office"): [1, 0, 0],  # the outdoor run: 3 episodes
+                                  (OUTDOOR.format(12), "map_office"): [0, 1, 0]}
     fails(["--pair", str(scenarios), variant("short", short)],
           "agent 1 (r_s7mixed, update 12) and agent 1 (r_12M, update 12) ran other episodes (4 and 3")
 

@@ -6,11 +6,12 @@ driven path up to that much longer than the optimum score 1. Here the blocked ce
 they are, a union of squares, and the shortest path among them is found on their visibility graph: a
 shortest path among polygons is straight between the obstacles' convex corners, so A* over the start,
 the goal and those corners (an edge wherever a straight segment stays in free cells) gives its exact
-length, up to the sampling of the segments (`spacing` cells between samples).
+length, up to the sampling of the segments through blocked cells (`spacing` cells between samples).
 
 Free space follows the wavefront's rules: a path may run along a blocked cell's edge or touch its
 corner, but not slip between two blocked cells that meet only at a corner (the wavefront's diagonal
-move needs both orthogonal neighbours traversable). The map's border is blocked.
+move needs both orthogonal neighbours traversable). Such a pinch is a single point, which samples would
+almost always miss, so a segment is checked against every pinch exactly. The map's border is blocked.
 """
 
 from __future__ import annotations
@@ -22,18 +23,36 @@ import numpy as np
 _EPS = 1e-6  # cells: the offsets that tell which cells a sample point touches
 
 
+def _corner_cells(blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """bool[H + 1, W + 1] each: whether the cell below-left, below-right, above-left and above-right of
+    each cell corner (row y, column x of the corner lattice) is blocked (the map's outside is)."""
+    b = np.pad(blocked, 1, constant_values=True)
+    return b[:-1, :-1], b[:-1, 1:], b[1:, :-1], b[1:, 1:]
+
+
 def convex_corners(blocked: np.ndarray) -> np.ndarray:
     """f64[K, 2] (x, y) in cells of every cell corner with exactly one of its four cells blocked
     (the map's outside counts as blocked): the only points where a shortest path can bend."""
-    b = np.pad(blocked, 1, constant_values=True)
-    count = b[:-1, :-1].astype(int) + b[:-1, 1:] + b[1:, :-1] + b[1:, 1:]
+    count = sum(c.astype(int) for c in _corner_cells(blocked))
     rows, cols = np.nonzero(count == 1)  # corner (x = col, y = row) of the unpadded grid
     return np.stack([cols, rows], axis=1).astype(np.float64)
 
 
+def pinch_corners(blocked: np.ndarray) -> np.ndarray:
+    """bool[H + 1, W + 1] (row y, column x of the corner lattice): the corners where two blocked cells
+    meet diagonally and the other two of the four are free, which no path may pass through."""
+    low_left, low_right, high_left, high_right = _corner_cells(blocked)
+    return ((low_left & high_right & ~low_right & ~high_left)
+            | (low_right & high_left & ~low_left & ~high_right))
+
+
 def visible_from(blocked: np.ndarray, a: np.ndarray, targets: np.ndarray, spacing: float = 0.25) -> np.ndarray:
     """bool[N]: whether the straight segment from point `a` to each of `targets` [N, 2] (x, y in cells)
-    stays in free space, checked at samples at most `spacing` cells apart."""
+    stays in free space: blocked cells checked at samples at most `spacing` cells apart, pinches
+    (`pinch_corners`) exactly, away from the segment's ends (`spacing` < 1 keeps a sample within half a
+    cell of every corner the segment passes)."""
+    if not 0 < spacing < 1:
+        raise ValueError(f"spacing must be in (0, 1) cells, got {spacing}")
     h, w = blocked.shape
     padded = np.pad(blocked, 1, constant_values=True)
     delta = targets - a
@@ -49,11 +68,20 @@ def visible_from(blocked: np.ndarray, a: np.ndarray, targets: np.ndarray, spacin
             row = np.clip(np.floor(points[:, 1] + sy).astype(int) + 1, 0, h + 1)
             touched[sx > 0, sy > 0] = padded[row, col]
     count = sum(v.astype(int) for v in touched.values())
-    # Three or four blocked around a point: inside an obstacle (or at its concave corner). Two blocked
-    # diagonally: the pinch between two cells that meet at a corner.
-    diagonal = (touched[True, True] & touched[False, False]) | (touched[True, False] & touched[False, True])
-    pinch = (count == 2) & diagonal
-    bad = (count >= 3) | pinch
+    # Three or four blocked around a point: inside an obstacle (or at its concave corner).
+    bad = count >= 3
+    # A pinch on the segment: the corner nearest to one of its samples, on its line, between its ends.
+    corner = np.rint(points)
+    cx = np.clip(corner[:, 0].astype(int), 0, w)
+    cy = np.clip(corner[:, 1].astype(int), 0, h)
+    d = delta[segment]
+    rel = corner - a
+    cross = d[:, 0] * rel[:, 1] - d[:, 1] * rel[:, 0]
+    along = d[:, 0] * rel[:, 0] + d[:, 1] * rel[:, 1]
+    length = np.hypot(d[:, 0], d[:, 1])
+    on_segment = ((np.abs(cross) <= _EPS * length) & (along > _EPS * length)
+                  & (along < length * length - _EPS * length))
+    bad |= pinch_corners(blocked)[cy, cx] & on_segment
     ok = np.ones(len(targets), bool)
     np.logical_and.at(ok, segment, ~bad)
     return ok

@@ -48,9 +48,48 @@ def test_no_slipping_between_cells_that_meet_at_a_corner():
     assert length == pytest.approx(math.hypot(1.0, 4.0) + math.hypot(0.9, 4.0) + 0.1, abs=1e-9)
 
 
+def test_no_slipping_through_a_pinch_off_the_samples():
+    """The same two columns: a start off the centre line and a slanted pair, whose straight segments
+    cross the pinch between samples, go round the top end too; and where the two blocks of free space
+    meet only at a pinch, the goal cannot be reached."""
+    free = np.ones((100, 100), bool)
+    free[0:50, 49] = False
+    free[50:90, 50] = False
+    top = math.hypot(0.9, 4.0) + 0.1  # from (5.0, 9.0) over the column's top to the goal (6, 5)
+    assert shortest_path.any_angle_length(free, (4.03, 5.0), (6.0, 5.0), RES) == pytest.approx(
+        math.hypot(0.97, 4.0) + top, abs=1e-9)
+    assert shortest_path.any_angle_length(free, (4.0, 5.3), (6.0, 4.7), RES) == pytest.approx(
+        math.hypot(1.0, 3.7) + 0.1 + math.hypot(0.9, 4.3), abs=1e-9)
+    quadrants = np.ones((100, 100), bool)
+    quadrants[0:50, 0:50] = False  # x, y < 5 m
+    quadrants[50:100, 50:100] = False  # x, y >= 5 m
+    for start, goal in [((2.55, 7.45), (7.45, 2.55)), ((2.55, 7.45), (8.45, 1.55)), ((3.0, 7.0), (7.13, 2.87))]:
+        with pytest.raises(ValueError, match="cannot be reached"):
+            shortest_path.any_angle_length(quadrants, start, goal, RES)
+
+
+def _dijkstra_over_every_edge(traversable, start_xy, goal_xy):
+    """m: Dijkstra (no heuristic) over the complete visibility graph of the start, the goal and the
+    convex corners, every edge tested up front: the optimum the module's A* must find."""
+    blocked = ~traversable
+    nodes = np.concatenate([np.asarray([start_xy, goal_xy]) / RES, shortest_path.convex_corners(blocked)])
+    cost = np.full(len(nodes), np.inf)
+    cost[0] = 0.0
+    done = np.zeros(len(nodes), bool)
+    while not done[1]:
+        u = int(np.argmin(np.where(done, np.inf, cost)))
+        if not np.isfinite(cost[u]):
+            return math.inf
+        done[u] = True
+        seen = shortest_path.visible_from(blocked, nodes[u], nodes)
+        cost = np.minimum(cost, np.where(seen, cost[u] + np.hypot(*(nodes - nodes[u]).T), np.inf))
+    return float(cost[1] * RES)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_random_maps_lie_between_the_wavefront_bounds(seed):
-    """Any path's 8-connected length is at most 1.0824 (= 1 / cos 22.5 deg) times its Euclidean length
+    """The A* length is the optimum over the whole visibility graph, and between the wavefront's
+    bounds: any path's 8-connected length is at most 1.0824 (= 1 / cos 22.5 deg) times its Euclidean length
     (plus a cell of discretisation), and the wavefront is an upper bound of the shortest path. The start
     is the cell whose wavefront most exceeds 1.0824 x the straight line (obstacles in the way), so a path
     through them, or the straight line, breaks the second bound; one start on each map is unreachable."""
@@ -74,6 +113,7 @@ def test_random_maps_lie_between_the_wavefront_bounds(seed):
         shortest_path.any_angle_length(blocked, _centre(start_rc), _centre(goal_rc), RES)
     wavefront = float(field[start_rc])
     length = shortest_path.any_angle_length(free, _centre(start_rc), _centre(goal_rc), RES)
+    assert length == pytest.approx(_dijkstra_over_every_edge(free, _centre(start_rc), _centre(goal_rc)), abs=1e-9)
     assert length <= wavefront + 1e-6
     assert wavefront <= 1.0824 * length + 2 * RES
 
@@ -84,3 +124,11 @@ def test_segments_through_blocked_cells_are_not_visible():
     a = np.array([5.0, 10.0])
     assert list(shortest_path.visible_from(blocked, a, np.array([[15.0, 10.0], [9.5, 19.0], [10.0, 3.0]]))) == [
         False, True, True]  # through the column; beside it; ending on its edge
+    pinched = np.zeros((10, 10), bool)
+    pinched[4, 4] = pinched[5, 5] = True  # meeting at the corner (x, y) = (5, 5) cells
+    a = np.array([4.5, 5.5])  # in the free cell above-left of the pinch
+    assert list(shortest_path.visible_from(pinched, a, np.array([[5.0, 5.0], [5.5, 4.5], [5.6, 4.5]]))) == [
+        True, False, True]  # ending at the pinch; through it; past it
+    assert shortest_path.visible_from(pinched, np.array([5.0, 5.0]), a[None])[0]  # starting there
+    with pytest.raises(ValueError, match="spacing"):
+        shortest_path.visible_from(pinched, a, np.array([[5.5, 4.5]]), spacing=1.0)

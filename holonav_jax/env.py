@@ -8,9 +8,10 @@ One step (DESIGN.md): clip the action -> unicycle for dt -> crowd moves -> colli
 grid and crowd) -> goal check -> laser -> reward terms -> observation -> auto-reset of a finished
 episode from the level pool. `info["final_observation"]` is the observation before the auto-reset
 (bootstrap a truncated episode from it); `info` also holds the outcome flags and every reward term.
-A collision and reaching the goal in the same step count as a collision. With `params.eval_mode` (evaluation)
-a collision does not end the episode: the colliding move is refused, the robot stops, and
-`state.collisions` counts contact events (rising edges); the episode ends at the goal or the time limit.
+A collision and reaching the goal in the same step count as a collision. A command that is not finite
+counts as a collision, with the robot left where it was. With `params.eval_mode` (evaluation) a collision
+does not end the episode: the colliding move is refused, the robot stops, and `state.collisions` counts
+contact events (rising edges); the episode ends at the goal or the time limit.
 """
 
 from __future__ import annotations
@@ -377,19 +378,23 @@ class NavEnv:
 
         command = robot.clip_action(jnp.asarray(action, jnp.float32), params.robot)
         pose = robot.integrate(state.pose, command, params.robot.dt)
+        # A command that is not finite (a diverged policy, a planner's NaN) is a collision that leaves the
+        # robot where it was, so that no NaN reaches the state, the reward or the clearance.
+        finite = jnp.all(jnp.isfinite(pose))
+        pose = jnp.where(finite, pose, state.pose)
         crowd = crowd_lib.step(key, state.crowd, params.crowd, levels.spawn_points[lid], distance_at, res,
                                params.robot.dt)
         circles = crowd.circles()
         static_clear = self.static_clearance(params, lid, pose[:2])
         crowd_clear = robot.crowd_clearance(pose[:2], circles)
-        collision = (static_clear < params.robot.radius) | (crowd_clear < params.robot.radius)
+        collision = (static_clear < params.robot.radius) | (crowd_clear < params.robot.radius) | ~finite
         # Evaluation mode: the bumper refuses a colliding move and the episode goes on.
-        stopped = params.eval_mode & collision
+        stopped = (params.eval_mode & collision) | ~finite
         pose = jnp.where(stopped, state.pose, pose)
         command = jnp.where(stopped, 0.0, command)
         goal = levels.goal[lid]
         goal_distance = jnp.hypot(goal[0] - pose[0], goal[1] - pose[1])
-        success = (goal_distance < params.robot.goal_radius) & (~collision | params.eval_mode)
+        success = (goal_distance < params.robot.goal_radius) & ~collision
 
         scan, laser_iters = lidar.cast(laser_lookup, (cfg.map.size, cfg.map.size), res, pose, cfg.laser.num_beams,
                                        cfg.laser.max_range, cfg.laser.max_march_iters, circles)

@@ -90,7 +90,8 @@ def descend(field_at, shape: tuple[int, int], rc: jax.Array, resolution: float) 
     read off the field alone: a neighbour must be finite, and a diagonal move needs both orthogonal
     cells it cuts past finite. From a reachable cell that is exactly "traversable", so the traced length
     equals the geodesic; from an unreachable cell (a robot that strayed into the inflation margin) it
-    steps onto the cheapest reachable neighbour.
+    steps onto the cheapest neighbour those rules allow, and stays when only a diagonal neighbour is
+    reachable (a re-plan is then the robot's cell alone, and the subgoal the goal).
     """
     h, w = shape
     rc = jnp.asarray(rc, jnp.int32)

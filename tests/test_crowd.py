@@ -95,6 +95,35 @@ def test_a_wall_pushes_a_member_away_along_the_distance_field():
     np.testing.assert_allclose(moved.velocity[0, 1], 0.5 / CFG.relaxation_time * DT, atol=1e-6)
 
 
+def test_a_move_into_a_wall_is_refused_and_the_member_takes_a_new_target():
+    """Without the wall's push (strength 0), a member 0.42 m from a wall on its west walking at it at
+    0.5 m/s: the step would end 0.37 m from it, in a cell whose clearance bound (0.35 m less half a cell
+    diagonal) is below its 0.3 m radius, so it stays, stops and draws a new target from the spawn points."""
+    start = _members([[0.42, 5.05]], [[0.0, 5.05]], [0.3], [0.5])._replace(velocity=jnp.array([[-0.5, 0.0]]))
+    spawn_points = jnp.full((4, 2), 3.0)
+    numbers = crowd.CrowdNumbers.from_config(dataclasses.replace(CFG, wall_strength=0.0))
+    moved = jit_step(jax.random.PRNGKey(0), start, numbers, spawn_points, _wall_to_the_west, RES, DT)
+    np.testing.assert_array_equal(moved.position, start.position)
+    np.testing.assert_array_equal(moved.velocity, 0.0)
+    np.testing.assert_array_equal(moved.target, [[3.0, 3.0]])
+    assert int(moved.steps_on_target[0]) == 0
+    # Heading away from the wall, the same member walks on.
+    away = start._replace(velocity=jnp.array([[0.5, 0.0]]), target=jnp.array([[5.0, 5.05]]))
+    moved = jit_step(jax.random.PRNGKey(0), away, numbers, spawn_points, _wall_to_the_west, RES, DT)
+    assert float(moved.position[0, 0]) == pytest.approx(0.42 + 0.5 * DT, abs=1e-6)
+
+
+def test_members_that_are_not_active_neither_push_nor_move():
+    """The head-on pair above with the second member inactive: the first one's step is its drive alone,
+    as if it were alone, and the second stays where it is."""
+    pair = _members([[5.0, 5.0], [5.9, 5.0]], [[9.0, 5.0], [1.0, 5.0]], [0.25, 0.25], [0.5, 0.5])
+    pair = pair._replace(active=jnp.array([True, False]))
+    moved = jit_step(jax.random.PRNGKey(0), pair, NUMBERS, jnp.zeros((4, 2)), _open_space, RES, DT)
+    np.testing.assert_allclose(moved.velocity[0], [0.5 / CFG.relaxation_time * DT, 0.0], atol=1e-6)
+    np.testing.assert_array_equal(moved.position[1], pair.position[1])
+    np.testing.assert_array_equal(moved.velocity[1], 0.0)
+
+
 @pytest.mark.xdist_group("evaluation")
 @pytest.mark.parametrize("name, count, low, high", [("obs5", 5, 0.3, 0.6), ("obs20", 20, 0.3, 0.6),
                                                      ("running", 10, 0.6, 1.0)])

@@ -117,8 +117,12 @@ def test_nothing_spawns_inside_or_touching_an_obstacle(pools):
             occ = levels.occupied[i]
             sx, sy = levels.start[i, :2]
             gx, gy = levels.goal[i]
-            assert oracles.point_clearance(occ, res, sx, sy) > cfg.robot.radius
-            assert oracles.point_clearance(occ, res, gx, gy) > cfg.robot.radius
+            # Start and goal cells have spawn_margin of clearance beyond the radius at their centres; the
+            # start is offset from its centre by at most start_jitter cells per axis.
+            start_offset = cfg.map.start_jitter * res * math.sqrt(2.0)
+            clearance = cfg.robot.radius + cfg.map.spawn_margin
+            assert oracles.point_clearance(occ, res, sx, sy) > clearance - start_offset - 1e-6
+            assert oracles.point_clearance(occ, res, gx, gy) > clearance - 1e-6
             for px, py in levels.spawn_points[i][::8]:
                 assert oracles.point_clearance(occ, res, px, py) > cfg.crowd.radius_max
                 assert math.hypot(px - sx, py - sy) >= cfg.crowd.robot_clearance

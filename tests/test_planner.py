@@ -136,6 +136,10 @@ def test_subgoal_lookahead_and_goal_when_closer():
     assert float(planner.subgoal(path, length, jnp.int32(0), 0.25, goal)[0]) == pytest.approx(0.3, abs=1e-6)
     assert float(planner.subgoal(path, length, jnp.int32(4), 0.55, goal)[0]) == pytest.approx(1.0, abs=1e-6)
     np.testing.assert_allclose(planner.subgoal(path, length, jnp.int32(8), 0.5, goal), goal)
+    # Points past the plan's length (an older, longer plan's, left in the buffer by a re-plan) are not
+    # the plan: less than the look-ahead left, the subgoal is the goal.
+    stale = path.at[int(length):].set(jnp.array([3.0, 0.0]))
+    np.testing.assert_allclose(planner.subgoal(stale, length, jnp.int32(8), 0.5, goal), goal)
 
 
 def test_remaining_length():

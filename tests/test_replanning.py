@@ -130,11 +130,14 @@ def test_forced_detour_replans_from_the_robot(env1):
     _, state = jitted.reset(env)(jax.random.PRNGKey(11), params)
     lid = int(state.level_id)
     pose, cell = _detour_pose(params, lid, 1.5)
-    state = state._replace(pose=jnp.asarray(pose))  # the robot was pushed off its plan
+    # The robot was pushed off its plan after it had come some way along it.
+    assert int(state.plan.length) > 12
+    state = state._replace(pose=jnp.asarray(pose), plan_index=jnp.int32(12))
     stop = jnp.zeros(2)
 
     obs, state, _, terminated, _, info = step(jax.random.PRNGKey(0), state, stop, params)
     assert bool(info["replanned"]) and not bool(terminated)
+    assert int(state.plan_index) == 0  # the new plan starts at the robot
     assert float(info["reward_terms"]["approach_plan"]) == 0.0  # no reward for the plan jumping to the robot
     np.testing.assert_allclose(state.plan.points[0], (np.array(cell[::-1]) + 0.5) * RES, atol=1e-6)
     assert float(state.plan_distance) < RES

@@ -22,7 +22,6 @@ distances would join one line). Bad input exits with status 2 and a message.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import re
 import sys
@@ -71,6 +70,8 @@ def read_series(paths: list[Path], metric: str) -> dict[str, dict[str, list[Poin
     InputError if a file is missing, holds no checkpoint rows of the metric, two files hold the same run,
     scenario and update, or a run's points on a scenario were evaluated over different episode counts (a
     curve of 30-episode and 150-episode figures would mix two samples)."""
+    from holonav_jax import evaluate
+
     series: dict[str, dict[str, dict[int, Point]]] = {}
     episodes: dict[tuple[str, str], dict[int, int]] = {}  # (run, scenario) -> {episode count: an update}
     metrics_seen: set[str] = set()
@@ -78,23 +79,26 @@ def read_series(paths: list[Path], metric: str) -> dict[str, dict[str, list[Poin
         path = path / "results.csv" if path.is_dir() else path
         if not path.is_file():
             raise InputError(f"{path}: no such file (pass an evaluation folder or its results.csv)")
-        with path.open() as f:
-            for row in csv.DictReader(f):
-                metrics_seen.add(row["metric"])
-                key = series_key(row["planner"])
-                if key is None or row["metric"] != metric:
-                    continue
-                run, update = key
-                points = series.setdefault(run, {}).setdefault(row["scenario"], {})
-                if update in points:
-                    raise InputError(f"{run}, update {update} on {row['scenario']} is in two files")
-                points[update] = Point(update, float(row["mean"]), float(row["ci_low"]), float(row["ci_high"]))
-                counts = episodes.setdefault((run, row["scenario"]), {})
-                counts.setdefault(int(row["episodes"]), update)
-                if len(counts) > 1:
-                    raise InputError(f"{run} on {row['scenario']}: evaluated over different episode counts ("
-                                     + ", ".join(f"{n} at update {u}" for n, u in counts.items())
-                                     + "): evaluate its checkpoints with one `episodes=`")
+        try:
+            rows = evaluate.read_table(path, ("planner", "scenario", "metric", "mean", "ci_low", "ci_high", "episodes"))
+        except ValueError as err:
+            raise InputError(str(err)) from None
+        for row in rows:
+            metrics_seen.add(row["metric"])
+            key = series_key(row["planner"])
+            if key is None or row["metric"] != metric:
+                continue
+            run, update = key
+            points = series.setdefault(run, {}).setdefault(row["scenario"], {})
+            if update in points:
+                raise InputError(f"{run}, update {update} on {row['scenario']} is in two files")
+            points[update] = Point(update, float(row["mean"]), float(row["ci_low"]), float(row["ci_high"]))
+            counts = episodes.setdefault((run, row["scenario"]), {})
+            counts.setdefault(int(row["episodes"]), update)
+            if len(counts) > 1:
+                raise InputError(f"{run} on {row['scenario']}: evaluated over different episode counts ("
+                                 + ", ".join(f"{n} at update {u}" for n, u in counts.items())
+                                 + "): evaluate its checkpoints with one `episodes=`")
     if metric not in metrics_seen:
         raise InputError(f"--metric: {metric!r} is in none of the files (they have {', '.join(sorted(metrics_seen))})")
     if not series:
@@ -243,7 +247,15 @@ def main(argv=None) -> int:
                     help="only the checkpoints after this update (e.g. leave out the one the runs started from)")
     ap.add_argument("--out", type=Path, help="write the figure here (PNG); without it, only the table")
     args = ap.parse_args(argv)
+    from holonav_jax import cli
+
     try:
+        if args.out is not None:  # before the table is printed
+            if args.out.suffix != ".png":
+                raise InputError(f"--out: must name a .png file, got {args.out}")
+            problem = cli.unwritable_folder(args.out.parent)
+            if problem:
+                raise InputError(f"--out: {problem}")
         check_settings(args.folders)
         series = read_series(args.folders, args.metric)
         for run in args.run or []:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 from pathlib import Path
 
@@ -62,6 +63,36 @@ def detour_table(summary: dict[str, np.ndarray], edges: list[float]) -> list[tup
     return rows
 
 
+def _bin_edges(text: str) -> list[float]:
+    """`--bins`' edges, increasing; ValueError otherwise."""
+    edges = [float(x) for x in text.split(",")]
+    if not all(math.isfinite(e) for e in edges) or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise ValueError(text)
+    return edges
+
+
+def _bad_argument(args) -> str | None:
+    """What is wrong with the command line (None if nothing), naming the flag."""
+    from holonav_jax import cli
+    from holonav_jax.config import NUM_STAGES
+
+    if not 1 <= args.stage <= NUM_STAGES:
+        return f"--stage: must be in 1..{NUM_STAGES}, got {args.stage}"
+    if args.episodes < 1:
+        return f"--episodes: must be >= 1, got {args.episodes}"
+    try:
+        _bin_edges(args.bins)
+    except ValueError:
+        return f"--bins: must be increasing numbers separated by commas, got {args.bins!r}"
+    if args.plot:
+        if not args.plot.endswith(".png"):
+            return f"--plot: must name a .png file, got {args.plot!r}"
+        problem = cli.unwritable_folder(Path(args.plot).parent)
+        if problem:
+            return f"--plot: {problem}"
+    return None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", help="a run folder (runs/<name>, or runs/<name>@<seed>)")
@@ -72,6 +103,10 @@ def main(argv=None) -> int:
     ap.add_argument("--bins", default="1.1,1.3,2.0", help="detour-ratio bin edges")
     ap.add_argument("--plot", default="", help="PNG with the first timeouts and successes on their maps")
     args = ap.parse_args(argv)
+    problem = _bad_argument(args)  # before minutes of rollouts
+    if problem:
+        print(f"diagnose_stage: {problem}", file=sys.stderr)
+        return 2
 
     import jax
     import jax.numpy as jnp
@@ -121,7 +156,7 @@ def main(argv=None) -> int:
                   f"{s['slow_share'][m].mean():.2f} | "
                   f"{s['path'][m].mean():.1f} | {np.median(s['tail_displacement'][m]):.2f} |")
     print("\n| detour ratio | episodes | success | collision | timeout |\n|---|---|---|---|---|")
-    for label, n, *rates in detour_table(s, [float(x) for x in args.bins.split(",")]):
+    for label, n, *rates in detour_table(s, _bin_edges(args.bins)):
         print(f"| {label} | {n} | " + " | ".join(f"{r:.2f}" for r in rates) + " |")
     print("(detour: median per outcome; the geodesic is up to 8 % longer than the straight line on open ground)")
 

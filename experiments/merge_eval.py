@@ -22,7 +22,7 @@ import csv
 import sys
 from pathlib import Path
 
-from holonav_jax import evaluate
+from holonav_jax import cli, evaluate
 
 UNCHECKED_FROM = "unchecked_from"  # eval_config.yaml: the merged folders whose settings were not recorded
 
@@ -42,6 +42,10 @@ def main(argv=None) -> int:
     ap.add_argument("folders", nargs="+", type=Path, help="evaluation output folders (with results.csv)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
+    problem = cli.unwritable_folder(args.out)
+    if problem:
+        print(f"error: --out: {problem}", file=sys.stderr)
+        return 2
     rows: list[dict] = []
     seen: dict[str, Path] = {}  # planner label -> the folder it came from
     for folder in args.folders:

@@ -38,7 +38,6 @@ by chance.
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
 import math
 import sys
@@ -90,7 +89,10 @@ def read_episodes(paths: list[Path], only: dict[Path, set[str]] | None = None,
 
     `only`: {file: planners}: from a file named there only those planners are read (InputError for a
     file that is not among `paths` or a planner the file does not hold); the other files are read whole.
+    InputError too for a file that is not an evaluation's episodes.csv.
     """
+    from holonav_jax import evaluate
+
     resolved: dict[Path, set[str]] = {}
     for path, names in (only or {}).items():
         resolved.setdefault(path.resolve(), set()).update(names)
@@ -104,19 +106,22 @@ def read_episodes(paths: list[Path], only: dict[Path, set[str]] | None = None,
         if not path.is_file():
             raise InputError(f"{path}: no such file (pass the episodes.csv of an evaluation)")
         held: set[str] = set()
-        with path.open() as f:
-            for row in csv.DictReader(f):
-                held.add(row["planner"])
-                if path.resolve() in only and row["planner"] not in only[path.resolve()]:
-                    continue
-                key = (row["planner"], row["scenario"])
-                if key in origin and origin[key].resolve() != path.resolve():
-                    raise InputError(f"planner {key[0]!r} on {key[1]} is in both {origin[key]} and {path}: "
-                                     "pass evaluations of one seed set, rename the runs, or keep one with "
-                                     "--only FILE NAME")
-                origin[key] = path
-                values = {k: float(v) for k, v in row.items() if k not in ("planner", "scenario", "episode", "map")}
-                table.setdefault(key, {})[int(row["episode"])] = values
+        try:
+            read = evaluate.read_table(path, ("planner", "scenario", "episode"))
+        except ValueError as err:
+            raise InputError(str(err)) from None
+        for row in read:
+            held.add(row["planner"])
+            if path.resolve() in only and row["planner"] not in only[path.resolve()]:
+                continue
+            key = (row["planner"], row["scenario"])
+            if key in origin and origin[key].resolve() != path.resolve():
+                raise InputError(f"planner {key[0]!r} on {key[1]} is in both {origin[key]} and {path}: "
+                                 "pass evaluations of one seed set, rename the runs, or keep one with "
+                                 "--only FILE NAME")
+            origin[key] = path
+            values = {k: float(v) for k, v in row.items() if k not in ("planner", "scenario", "episode", "map")}
+            table.setdefault(key, {})[int(row["episode"])] = values
         for name in sorted(only.get(path.resolve(), set()) - held):
             raise InputError(f"--only: {path} holds no planner {name!r} (it holds {', '.join(sorted(held))})")
     if not table:

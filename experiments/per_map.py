@@ -21,7 +21,6 @@ refused. Bad input exits with status 2 and a message.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 from typing import NamedTuple
@@ -51,31 +50,37 @@ class InputError(ValueError):
 
 def read_rows(paths: list[Path], maps: int | None) -> list[dict]:
     """Every episode row of the files (or evaluation folders), each with an int `map`; InputError if an
-    episode of a planner and scenario is in two files (it would be counted twice)."""
+    episode of a planner and scenario is in two files (it would be counted twice), or a file is not an
+    evaluation's episodes.csv."""
+    from holonav_jax import evaluate
+
     rows = []
     origin: dict[tuple[str, str, str], Path] = {}
     for path in paths:
         path = path / "episodes.csv" if path.is_dir() else path
         if not path.is_file():
             raise InputError(f"{path}: no such file (pass an evaluation folder or its episodes.csv)")
-        with path.open() as f:
-            for row in csv.DictReader(f):
-                episode = (row["planner"], row["scenario"], row["episode"])
-                if episode in origin:
-                    raise InputError(f"episode {episode[2]} of {episode[0]!r} on {episode[1]} is in {origin[episode]} "
-                                     f"and in {path}: pass each evaluation once")
-                origin[episode] = path
-                if row.get("map", "") != "":
-                    row["map"] = int(row["map"])
-                elif row["scenario"] in SCENARIOS:  # a built-in scenario: its own number of maps
-                    row["map"] = int(row["episode"]) % SCENARIOS[row["scenario"]].num_maps
-                elif maps is not None:
-                    row["map"] = int(row["episode"]) % maps
-                else:
-                    raise InputError(f"{path}: the episodes of {row['scenario']} have no `map` column (an evaluation "
-                                     "written before 2026-12-18): pass --maps N, the scenario's number of maps "
-                                     "(4 for a ROS map)")
-                rows.append(row)
+        try:
+            read = evaluate.read_table(path, ("planner", "scenario", "episode"))
+        except ValueError as err:
+            raise InputError(str(err)) from None
+        for row in read:
+            episode = (row["planner"], row["scenario"], row["episode"])
+            if episode in origin:
+                raise InputError(f"episode {episode[2]} of {episode[0]!r} on {episode[1]} is in {origin[episode]} "
+                                 f"and in {path}: pass each evaluation once")
+            origin[episode] = path
+            if row.get("map", "") != "":
+                row["map"] = int(row["map"])
+            elif row["scenario"] in SCENARIOS:  # a built-in scenario: its own number of maps
+                row["map"] = int(row["episode"]) % SCENARIOS[row["scenario"]].num_maps
+            elif maps is not None:
+                row["map"] = int(row["episode"]) % maps
+            else:
+                raise InputError(f"{path}: the episodes of {row['scenario']} have no `map` column (an evaluation "
+                                 "written before 2026-12-18): pass --maps N, the scenario's number of maps "
+                                 "(4 for a ROS map)")
+            rows.append(row)
     return rows
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import tempfile
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -101,15 +102,39 @@ def _dotlist_value(v: Any) -> str:
 
 def unwritable_folder(path: Path | str) -> str | None:
     """Why outputs cannot go into folder `path` (None if they can): it, or the nearest part of it that
-    exists, is a file, or that part is not writable. Checked before heavy work, so it fails early."""
-    probe = Path(path).absolute()
-    while not probe.exists() and probe.parent != probe:
-        probe = probe.parent
-    if not probe.is_dir():
-        return f"{probe} is a file, not a folder"
-    if not os.access(probe, os.W_OK | os.X_OK):
-        return f"{probe} is not writable"
+    exists, is a file, or a folder could not be made there (tried, and removed again: permissions alone
+    say nothing to root, nor on /proc), or a missing part's name is too long. Checked before heavy work,
+    so it fails early."""
+    if not str(path):
+        return "empty (name a folder; . for the current one)"
+    try:
+        target = Path(path).absolute()
+        probe = target
+        while not probe.exists() and probe.parent != probe:
+            probe = probe.parent
+        if not probe.is_dir():
+            return f"{probe} is a file, not a folder"
+        longest = os.pathconf(probe, "PC_NAME_MAX")
+        for part in target.relative_to(probe).parts:
+            if len(part.encode()) > longest:
+                return (f"File name too long: {part[:40]}... ({len(part.encode())} bytes; the file system takes "
+                        f"{longest})")
+    except OSError as err:
+        return f"{err.strerror or err}: {err.filename or path}"
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".write-test-", dir=probe))
+    except OSError as err:
+        return f"no folder can be made in {probe}: {err.strerror or err}"
     return None
+
+
+def path_is_file(path: Path, key: str) -> bool:
+    """`path.is_file()`, with an error naming `key` where the path cannot even be looked at (a name
+    longer than the file system takes)."""
+    try:
+        return path.is_file()
+    except OSError as err:
+        raise UsageError(f"{key}: {path}: {err.strerror or err}") from None
 
 
 def to_yaml(cfg: Any) -> str:

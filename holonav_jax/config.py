@@ -53,6 +53,11 @@ class LaserConfig:
     max_march_iters: int = 48
 
 
+# The fewest jumps `laser.max_march_iters` may allow: generated maps need up to 15, and a beam stopped
+# by the cap reads short, silently.
+MIN_MARCH_ITERS = 16
+
+
 @dataclasses.dataclass(frozen=True)
 class MapConfig:
     resolution: float = 0.1  # m per cell, paper cell counts
@@ -340,12 +345,21 @@ def _validate(cfg: EnvConfig) -> None:
             _fail(f"robot.{name}", f"must be > 0, got {getattr(r, name)}")
     if r.v_min > r.v_max:
         _fail("robot.v_min", f"must be <= robot.v_max ({r.v_max}), got {r.v_min}")
+    # Collisions are checked where each step ends: a longer step than the radius could carry the robot
+    # through a thin obstacle, or a pedestrian, unseen.
+    for name, speed in (("v_max", r.v_max), ("v_min", -r.v_min)):
+        if speed * r.dt > r.radius:
+            _fail(f"robot.{name}", f"{abs(speed) * r.dt:g} m a step (|{name}| x robot.dt) exceeds robot.radius "
+                  f"({r.radius} m): collisions are checked where a step ends, so the robot could pass through "
+                  "thin obstacles")
     if las.num_beams < 1:
         _fail("laser.num_beams", f"must be >= 1, got {las.num_beams}")
-    if not las.max_range > 0:
-        _fail("laser.max_range", f"must be > 0, got {las.max_range}")
-    if las.max_march_iters < 1:
-        _fail("laser.max_march_iters", f"must be >= 1, got {las.max_march_iters}")
+    if not las.max_range > r.radius:
+        _fail("laser.max_range", f"must exceed robot.radius ({r.radius} m; nearer is already a collision), got "
+              f"{las.max_range}")
+    if las.max_march_iters < MIN_MARCH_ITERS:
+        _fail("laser.max_march_iters", f"must be >= {MIN_MARCH_ITERS} (generated maps need up to 15 jumps; a beam "
+              f"the cap stops reads short), got {las.max_march_iters}")
     if not m.resolution > 0:
         _fail("map.resolution", f"must be > 0, got {m.resolution}")
     if not 8 <= m.size <= 4096:
@@ -374,6 +388,10 @@ def _validate(cfg: EnvConfig) -> None:
               f"{m.obstacle_radius_min}, {m.obstacle_radius_max}")
     if not 0 < cr.radius_min <= cr.radius_max:
         _fail("crowd.radius_min", f"need 0 < radius_min <= radius_max, got {cr.radius_min}, {cr.radius_max}")
+    if not cr.robot_clearance >= r.radius + cr.radius_max:
+        # Spawn points are drawn this far from the robot's start: any nearer, a member can spawn on the robot.
+        _fail("crowd.robot_clearance", f"must be >= robot.radius + crowd.radius_max ({r.radius + cr.radius_max:g} m), "
+              f"got {cr.robot_clearance}")
     crowd_margin = m.resolution * math.sqrt(0.5)  # the crowd's clearance is a cell centre's, less half a diagonal
     if not m.spawn_clearance - crowd_margin > cr.radius_max:
         # Otherwise the largest members would read themselves blocked at their spawn points and never move.
@@ -413,5 +431,8 @@ def _validate(cfg: EnvConfig) -> None:
             _fail(f"stages.dynamic[{s}]", f"{st.dynamic[i]} exceeds crowd.max_dynamic ({cr.max_dynamic})")
         if not 0 <= st.dynamic_speed_min[i] <= st.dynamic_speed_max[i]:
             _fail(f"stages.dynamic_speed_min[{s}]", "need 0 <= dynamic_speed_min <= dynamic_speed_max")
+        if st.dynamic_speed_max[i] * r.dt > r.radius:  # as the robot's own step: no passing through unseen
+            _fail(f"stages.dynamic_speed_max[{s}]", f"{st.dynamic_speed_max[i] * r.dt:g} m a step (x robot.dt) "
+                  f"exceeds robot.radius ({r.radius} m): a pedestrian could pass through the robot unseen")
         if not 0 < st.goal_distance_min[i] <= st.goal_distance_max[i]:
             _fail(f"stages.goal_distance_min[{s}]", "need 0 < goal_distance_min <= goal_distance_max")

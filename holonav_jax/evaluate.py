@@ -614,6 +614,17 @@ def map_hashes(scenario_list) -> dict[str, str]:
     return hashes
 
 
+def read_table(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
+    """The rows of an evaluation's CSV file (`results.csv`, `episodes.csv`), values as text; ValueError
+    naming the file when its header lacks one of `columns` (another kind of file)."""
+    with Path(path).open(newline="") as f:
+        reader = csv.DictReader(f)
+        missing = [c for c in columns if c not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{path}: not an evaluation's table (no {', '.join(missing)} column)")
+        return list(reader)
+
+
 def earlier_results(out: Path) -> list[str]:
     """The files of an earlier evaluation in `out` (RESULT_FILES that exist)."""
     return [name for name in RESULT_FILES if (Path(out) / name).exists()]
@@ -900,11 +911,16 @@ def parse(argv: Sequence[str]) -> EvalConfig:
     if not 0 < cfg.map_goal_distance_min <= cfg.map_goal_distance_max:
         raise UsageError(f"map_goal_distance_min: need 0 < map_goal_distance_min <= map_goal_distance_max, got "
                          f"{cfg.map_goal_distance_min}, {cfg.map_goal_distance_max}")
-    if cfg.map_goal_distance_min <= cfg.env.robot.goal_radius:  # a start inside the goal disc: an instant success
-        raise UsageError(f"map_goal_distance_min: must be above env.robot.goal_radius ({cfg.env.robot.goal_radius} m), "
-                         f"got {cfg.map_goal_distance_min}")
     try:
         scenario_list = scenarios_lib.resolve(cfg.scenarios, map_settings(cfg))
+        goal_radius = cfg.env.robot.goal_radius
+        for scenario in scenario_list:  # a start inside the goal disc: an instant success
+            if scenario.map_file and cfg.map_goal_distance_min <= goal_radius:
+                raise UsageError(f"map_goal_distance_min: must be above env.robot.goal_radius ({goal_radius} m), "
+                                 f"got {cfg.map_goal_distance_min}")
+            if scenario.goal_distance_min <= goal_radius:
+                raise UsageError(f"env.robot.goal_radius: must be below scenario {scenario.name}'s start-goal "
+                                 f"distances (from {scenario.goal_distance_min:g} m), got {goal_radius}")
         for scenario in scenario_list:
             if scenario.map_file:  # read it now: a bad map is an error before anything heavy runs
                 scenarios_lib.map_cells(scenario, shape.map)
@@ -914,6 +930,12 @@ def parse(argv: Sequence[str]) -> EvalConfig:
     for name in names:
         if names.count(name) > 1:
             raise UsageError(f"scenarios: {name!r} is listed twice (two map files with the same name?)")
+    robot = cfg.env.robot
+    reach = cfg.max_steps * robot.dt * robot.v_max
+    short = [s.name for s in scenario_list if reach < s.goal_distance_min - robot.goal_radius]
+    if short:  # allowed (a quick trial of the tools), but no such episode can succeed
+        print(f"[evaluate] note: max_steps={cfg.max_steps} reaches {reach:g} m at env.robot.v_max, short of every "
+              f"goal of {', '.join(short)}: those episodes can only time out or collide", file=sys.stderr)
     return cfg
 
 

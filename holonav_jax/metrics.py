@@ -13,7 +13,7 @@ Definitions (reference/baselines-metrics.md):
 - SPL (Anderson et al. 2018): success x shortest / max(path length, shortest), where `shortest` is the
   length of the shortest path to the goal region (`evaluate` uses the any-angle path of `shortest_path`
   less the goal radius, so that the optimal path scores 1 but for the last step's way into the goal disc:
-  up to one step, 0.1 m, so SPL stays slightly below 1: at most 0.993 in the committed episodes);
+  up to one step, 0.1 m, so SPL stays slightly below 1: at most 0.995 in the committed episodes);
 - jerk: the true third derivative of position along the path, i.e. the second difference of the speed
   divided by dt^2 (arena-evaluation forgets the division), mean of its absolute value, m/s^3;
 - curvature: Menger curvature 4 * area / (product of the sides) of consecutive position triples, mean

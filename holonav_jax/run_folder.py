@@ -16,11 +16,14 @@ CHECKPOINT_DIR = "checkpoints"
 def locate(path: Path) -> tuple[Path, int | None] | None:
     """(run folder, checkpoint update or None for the latest) that `path` names: a run folder (one that
     holds `config.yaml`) or one of its checkpoints (`<run>/checkpoints/<update>`, kept or not); None if
-    neither."""
-    if (path / CONFIG_FILE).is_file():
-        return path, None
-    if path.name.isdigit() and path.parent.name == CHECKPOINT_DIR and (path.parent.parent / CONFIG_FILE).is_file():
-        return path.parent.parent, int(path.name)
+    neither (a path the file system cannot look at, e.g. a name too long, included)."""
+    try:
+        if (path / CONFIG_FILE).is_file():
+            return path, None
+        if path.name.isdigit() and path.parent.name == CHECKPOINT_DIR and (path.parent.parent / CONFIG_FILE).is_file():
+            return path.parent.parent, int(path.name)
+    except OSError:
+        pass
     return None
 
 

@@ -46,7 +46,7 @@ from holonav_jax.cli import UsageError
 from holonav_jax.rewards import TERMS
 from holonav_jax.run_csv import read_whole_rows
 from holonav_jax.run_folder import CHECKPOINT_DIR, CONFIG_FILE, saved_checkpoints
-from holonav_jax.train_config import PRESETS, RUN_BOOKKEEPING, TrainConfig, validate
+from holonav_jax.train_config import PRESETS, RUN_BOOKKEEPING, TrainConfig, check_name, validate
 
 RESUME_KEYS = ("total_steps", "progress", "resume")
 # What a run started from another's checkpoint cannot set: they decide the state it takes over.
@@ -94,7 +94,7 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
         cfg, run_dir = _resolve_init_from(pairs)
     elif pairs.get("resume"):
         run_dir = Path(pairs["resume"])
-        if not (run_dir / CONFIG_FILE).is_file():
+        if not cli.path_is_file(run_dir / CONFIG_FILE, "resume"):
             raise UsageError(f"resume: {run_dir} is not a run folder (no {CONFIG_FILE})")
         extra = sorted(set(pairs) - set(RESUME_KEYS))
         if extra:
@@ -118,13 +118,20 @@ def resolve(argv: Sequence[str], device_count: int) -> tuple[TrainConfig, Path, 
             if key in pairs:
                 raise UsageError(f"{key}: set agent= / curriculum.start_stage= instead")
         cfg = cli.parse(TrainConfig, list(argv), defaults=PRESETS[preset]).with_env_resolved()
+        try:
+            check_name(cfg.name)  # before the folder it names is looked at
+        except ValueError as err:
+            raise UsageError(str(err)) from None
         run_dir = Path(cfg.runs_dir) / cfg.run_name
-        if run_dir.exists():
-            raise UsageError(f"name: run folder {run_dir} exists; continue it with resume={run_dir} "
-                             "or pick another name=")
         problem = cli.unwritable_folder(cfg.runs_dir)
         if problem:
             raise UsageError(f"runs_dir: {problem}")
+        problem = cli.unwritable_folder(run_dir)  # e.g. a name longer than the file system takes
+        if problem:
+            raise UsageError(f"name: {problem}")
+        if run_dir.exists():
+            raise UsageError(f"name: run folder {run_dir} exists; continue it with resume={run_dir} "
+                             "or pick another name=")
     try:
         validate(cfg, device_count)
     except ValueError as err:
@@ -168,11 +175,14 @@ def _resolve_init_from(pairs: dict[str, str]) -> tuple[TrainConfig, Path]:
                 key, "with ppo.anneal_learning_rate the schedule counts the source's optimizer steps")
             raise UsageError(f"{key}: cannot change with init_from ({why}; the source run has {before[key]})")
     run_dir = Path(cfg.runs_dir) / cfg.run_name
-    if run_dir.exists():
-        raise UsageError(f"name: run folder {run_dir} exists; pick another name=")
     problem = cli.unwritable_folder(cfg.runs_dir)  # also the source's runs_dir when none is given
     if problem:
         raise UsageError(f"runs_dir: {problem}")
+    problem = cli.unwritable_folder(run_dir)
+    if problem:
+        raise UsageError(f"name: {problem}")
+    if run_dir.exists():
+        raise UsageError(f"name: run folder {run_dir} exists; pick another name=")
     return cfg, run_dir
 
 
@@ -267,6 +277,18 @@ class NoLog:
 
     def append(self, rows: list[dict[str, Any]]) -> None:
         pass
+
+
+def _make_run_folder(run_dir: Path) -> str | None:
+    """Create the new run's folder; why it could not be made (None if it was): another run of the same
+    name may have made it since the command line was checked."""
+    try:
+        run_dir.mkdir(parents=True)
+    except FileExistsError:
+        return f"name: run folder {run_dir} was made meanwhile (another run of that name?); pick another name="
+    except OSError as err:
+        return f"runs_dir: cannot make {run_dir}: {err.strerror or err}"
+    return None
 
 
 def _record_total_steps(run_dir: Path, total_steps: int) -> None:
@@ -425,6 +447,11 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, hel
             print(f"error: resume: {err}", file=sys.stderr)
             return 2
         done_updates = int(np.asarray(state.update).max())
+        if done_updates > cfg.num_updates:  # before the config is rewritten: a typo loses nothing
+            print(f"error: total_steps: {cfg.total_steps:,} is below the {done_updates * cfg.steps_per_update:,} "
+                  f"steps the run's latest checkpoint has done (update {done_updates}); give at least that",
+                  file=sys.stderr)
+            return 2
         if primary:
             _record_total_steps(run_dir, cfg.total_steps)
         print(f"[train] resumed {run_dir} at update {done_updates}", flush=True)
@@ -438,8 +465,11 @@ def _run(cfg: TrainConfig, run_dir: Path, resuming: bool, stop: StopRequest, hel
         done_updates, resuming = int(np.asarray(state.update).max()), True
         store.save(done_updates, state)  # the new folder is resumable from its first moment
     else:
+        problem = _make_run_folder(run_dir) if primary else None
+        if problem:
+            print(f"error: {problem}", file=sys.stderr)
+            return 2
         if primary:
-            run_dir.mkdir(parents=True)
             held.enter_context(hold_run_folder(run_dir))
             (run_dir / CONFIG_FILE).write_text(cli.to_yaml(cfg))
         print(f"[train] {run_dir}: agent {cfg.agent}, {cfg.num_seeds} seed(s) x {cfg.num_envs} environments on "
@@ -554,8 +584,11 @@ def _start_from_checkpoint(cfg: TrainConfig, prog, abstract, run_dir: Path, prim
                   "from_stage": int(stage), "to_stage": cfg.init_stage} for s, stage in enumerate(before)]
         state = trainer.make_stage_move(prog, state)(state, np.int32(cfg.init_stage))
     cfg = dataclasses.replace(cfg, init_from=str(source / CHECKPOINT_DIR / str(step)))
+    problem = _make_run_folder(run_dir) if primary else None
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return None
     if primary:
-        run_dir.mkdir(parents=True)
         (run_dir / CONFIG_FILE).write_text(cli.to_yaml(cfg))
         for name in (METRICS_FILE, STAGES_FILE):  # `CsvLog` then drops the rows past the checkpoint
             if (source / name).is_file():

@@ -162,6 +162,13 @@ def _fail(setting: str, message: str) -> None:
     raise ValueError(f"{setting}: {message}")
 
 
+def check_name(name: str) -> None:
+    """ValueError unless `name` (empty: the default) is a single folder name."""
+    if name and (os.path.basename(name) != name or name in (".", "..")):
+        _fail("name", f"must be a folder name (the run folder is runs_dir/name; set runs_dir= for another "
+                      f"place), got {name!r}")
+
+
 def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
     """Raise ValueError naming the first setting that cannot work; return `cfg` otherwise."""
     check_finite(cfg)
@@ -173,12 +180,13 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         _fail("preset", f"must be one of {sorted(PRESETS)}, got {cfg.preset!r}")
     if cfg.progress not in ("auto", "bar", "log"):
         _fail("progress", f"must be auto, bar or log, got {cfg.progress!r}")
-    if cfg.name and (os.path.basename(cfg.name) != cfg.name or cfg.name in (".", "..")):
-        _fail("name", f"must be a folder name (the run folder is runs_dir/name; set runs_dir= for another "
-                      f"place), got {cfg.name!r}")
+    check_name(cfg.name)
     for name in ("num_seeds", "total_steps", "num_envs", "updates_per_chunk", "checkpoint_every", "keep_checkpoints"):
         if getattr(cfg, name) < 1:
             _fail(name, f"must be >= 1, got {getattr(cfg, name)}")
+    if not 0 <= cfg.seed <= 2**32 - cfg.num_seeds:  # seeds seed .. seed + num_seeds - 1 key a uint32 each
+        _fail("seed", f"must be in 0..{2**32 - cfg.num_seeds} (2**32 - num_seeds: one 32-bit key per seed), "
+              f"got {cfg.seed}")
     p, n, c = cfg.ppo, cfg.network, cfg.curriculum
     if cfg.num_envs % device_count:
         _fail("num_envs", f"{cfg.num_envs} is not divisible by the {device_count} devices")
@@ -210,9 +218,10 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
         if min(getattr(n, name)) < 1:
             _fail(f"network.{name}", f"every entry must be >= 1, got {list(getattr(n, name))}")
     beams = cfg.env.laser.num_beams
-    if beams % math.prod(n.scan_groups):
-        _fail("network.scan_groups",
-              f"their product ({math.prod(n.scan_groups)}) must divide laser.num_beams ({beams})")
+    if beams % math.prod(n.scan_groups):  # named by the two keys: either may be the one typed
+        _fail("network.scan_groups / env.laser.num_beams",
+              f"the groups' product ({math.prod(n.scan_groups)}) must divide env.laser.num_beams ({beams}): "
+              "change either")
     if n.scan_encoder not in ("dense", "conv"):
         _fail("network.scan_encoder", f"must be dense or conv, got {n.scan_encoder!r}")
     for name in ("scan_features", "joint_features", "lstm_size", "head_size"):
@@ -242,7 +251,17 @@ def validate(cfg: TrainConfig, device_count: int = 1) -> TrainConfig:
               f"env.pool_size={cfg.env.pool_size} slots reserved (episodes of {cfg.env.episode_steps} steps span "
               "that many refreshes): lower it or enlarge the pool")
     try:
-        cfg.resolved_env().validate()
+        env = cfg.resolved_env().validate()
     except ValueError as e:  # the environment names its own settings; on the command line they are env.*
         raise ValueError(f"env.{e}") from None
+    if not env.robot.goal_radius < min(env.stages.goal_distance_min):
+        _fail("env.robot.goal_radius", f"must be below every stage's start-goal distance (the smallest "
+              f"stages.goal_distance_min is {min(env.stages.goal_distance_min):g} m): a start would be at the "
+              f"goal; got {env.robot.goal_radius}")
+    reach = env.episode_steps * env.robot.dt * env.robot.v_max
+    farthest = max(env.stages.goal_distance_min) - env.robot.goal_radius
+    if reach < farthest:
+        _fail("env.episode_steps", f"{env.episode_steps} steps of {env.robot.dt:g} s at robot.v_max reach "
+              f"{reach:g} m, short of the {farthest:g} m every episode of some stage needs at least (the largest "
+              "stages.goal_distance_min less robot.goal_radius): that stage could never succeed")
     return cfg

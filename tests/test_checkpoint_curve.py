@@ -74,6 +74,15 @@ def test_bad_input_exits_2_naming_it(tmp_path, capsys):
     assert "--run: 'agent 9 (z)'" in capsys.readouterr().err
     assert checkpoint_curve.main([str(tmp_path / "missing")]) == 2
     assert "no such file" in capsys.readouterr().err
+    episodes = tmp_path / "episodes.csv"  # another kind of table
+    episodes.write_text("planner,scenario,episode,success\nA,obs5,0,1\n")
+    assert checkpoint_curve.main([str(episodes)]) == 2
+    assert "not an evaluation's table (no metric, mean, ci_low, ci_high, episodes column)" in capsys.readouterr().err
+    for out, message in ((tmp_path / "curve.md", "--out: must name a .png file"),
+                         (episodes / "curve.png", f"--out: {episodes} is a file, not a folder")):
+        assert checkpoint_curve.main([str(folder), "--out", str(out)]) == 2  # before the table is printed
+        captured = capsys.readouterr()
+        assert message in captured.err and not captured.out
     latest_only = write_results(tmp_path / "latest", [ROWS[4], ROWS[5]])
     assert checkpoint_curve.main([str(latest_only)]) == 2
     assert "no planner labelled with a checkpoint update" in capsys.readouterr().err

@@ -54,3 +54,16 @@ def test_episode_summary_and_detour_bins():
     assert [r[:2] for r in rows] == [("0.00-1.10", 2), ("1.30-inf", 1)]
     assert rows[0][2:] == pytest.approx((0.5, 0.5, 0.0))
     assert rows[1][2:] == pytest.approx((0.0, 0.0, 1.0))
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--stage", "9"], "--stage: must be in 1..7"),
+    (["--episodes", "0"], "--episodes: must be >= 1"),
+    (["--bins", "1.1,x"], "--bins: must be increasing numbers"),
+    (["--bins", "2,1.5"], "--bins: must be increasing numbers"),
+    (["--plot", "maps.pdf"], "--plot: must name a .png file"),
+])
+def test_bad_arguments_exit_2_before_any_rollout(args, message, tmp_path, capsys):
+    """Checked before the run is even read (a missing run folder here): no minutes of rollouts first."""
+    assert diagnose.main([str(tmp_path / "no_run"), *args]) == 2
+    assert message in capsys.readouterr().err

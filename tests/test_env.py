@@ -27,6 +27,7 @@ from tests.conftest import tree_allclose, tree_equal
     ({"stages.size": (100, 150, 200, 200, 200, 200, 300)}, "stages.size[7]"),
     ({"size": 100}, "ambiguous"),
     ({"crowd.max_dynamic": 4}, "stages.dynamic"),
+    ({"crowd.robot_clearance": 0.69}, "crowd.robot_clearance"),  # a member (<= 0.4 m) could spawn on the robot
     ({"num_beams": 0}, "laser.num_beams"),
     ({"agent": 7}, "agent"),
     ({"no_such_setting": 1}, "no_such_setting"),
@@ -213,6 +214,27 @@ def test_a_collision_in_the_step_that_reaches_the_goal_is_a_collision(env7):
     _, _, _, terminated, _, info = jitted.step(env)(jax.random.PRNGKey(1), state, jnp.zeros(2), anywhere)
     assert bool(info["collision"]) and not bool(info["success"]) and bool(terminated)
     assert float(info["reward_terms"]["collision"]) == -50.0 and float(info["reward_terms"]["goal"]) == 0.0
+    # A collision in the last step is an end (terminated), not a time limit (truncated).
+    last = state._replace(step=params.max_steps - 1)
+    _, _, _, terminated, truncated, info = jitted.step(env)(jax.random.PRNGKey(1), last, jnp.zeros(2), params)
+    assert bool(info["collision"]) and bool(terminated) and not bool(truncated)
+
+
+def test_a_command_that_is_not_finite_is_a_collision_in_place(env7):
+    """A NaN speed or turn rate (a diverged policy, a planner's NaN): a collision, the robot where it was
+    and stopped, every number finite; in evaluation the episode goes on, in training it ends."""
+    env, params = env7
+    _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
+    step = jitted.step_env(env)
+    for action in ([math.nan, 0.0], [0.5, math.nan]):
+        for eval_mode in (False, True):
+            p = params._replace(eval_mode=jnp.asarray(eval_mode))
+            _, after, reward, terminated, _, info = step(jax.random.PRNGKey(1), state, jnp.array(action), p)
+            assert bool(info["collision"]) and bool(terminated) != eval_mode, (action, eval_mode)
+            np.testing.assert_array_equal(after.pose, state.pose)
+            np.testing.assert_array_equal(after.velocity, 0.0)
+            assert math.isfinite(float(reward)) and math.isfinite(float(info["clearance"]))
+            assert all(math.isfinite(float(v)) for v in info["reward_terms"].values())
 
 
 def test_a_pedestrian_on_the_robot_is_a_collision(env7):
@@ -222,12 +244,22 @@ def test_a_pedestrian_on_the_robot_is_a_collision(env7):
     _, state = jitted.reset(env)(jax.random.PRNGKey(0), params)
     here = state.pose[:2]
     alone = jnp.zeros_like(state.crowd.active)
-    crowd = state.crowd._replace(active=alone.at[0].set(True), position=state.crowd.position.at[0].set(here),
-                                 target=state.crowd.target.at[0].set(here),
-                                 velocity=jnp.zeros_like(state.crowd.velocity))
     step = jitted.step(env)
-    _, _, _, terminated, _, info = step(jax.random.PRNGKey(1), state._replace(crowd=crowd), jnp.zeros(2), params)
+
+    def standing(offset):  # one pedestrian standing `offset` m east of the robot's centre
+        at = here + jnp.array([offset, 0.0])
+        return state._replace(crowd=state.crowd._replace(
+            active=alone.at[0].set(True), position=state.crowd.position.at[0].set(at),
+            target=state.crowd.target.at[0].set(at), velocity=jnp.zeros_like(state.crowd.velocity)))
+    _, _, _, terminated, _, info = step(jax.random.PRNGKey(1), standing(0.0), jnp.zeros(2), params)
     assert bool(info["collision"]) and bool(terminated) and float(info["clearance"]) < 0.0
+    # The robot's body counts: the pedestrian's edge 0.2 m from the robot's centre (inside its 0.3 m
+    # radius) is a collision, 0.32 m is not (no wall's push: the pedestrian stays where it stands).
+    member_radius = float(state.crowd.radius[0])
+    still = params._replace(crowd=params.crowd._replace(wall_strength=jnp.float32(0.0)))
+    for edge, hit in ((0.2, True), (0.32, False)):
+        _, _, _, _, _, info = step(jax.random.PRNGKey(1), standing(edge + member_radius), jnp.zeros(2), still)
+        assert bool(info["collision"]) == hit and float(info["clearance"]) == pytest.approx(edge, abs=1e-5), edge
     _, _, _, _, _, info = step(jax.random.PRNGKey(1), state._replace(crowd=state.crowd._replace(active=alone)),
                                jnp.zeros(2), params)
     assert not bool(info["collision"]) and float(info["clearance"]) > env.config.robot.radius
@@ -246,6 +278,17 @@ def test_reaching_the_goal_is_a_success(env7):
     _, _, _, terminated, _, info = jitted.step(env)(jax.random.PRNGKey(1), state._replace(
         pose=jnp.array([goal[0] - 0.31, goal[1], 0.0])), jnp.zeros(2), params)
     assert not bool(info["success"]) and not bool(terminated) and float(info["reward_terms"]["goal"]) == 0.0
+    # The goal is checked where the step ends: 0.35 m short, driving 0.1 m on at 1 m/s reaches it, and
+    # from 0.25 m short driving 0.1 m away leaves it.
+    step = jitted.step(env)
+    for before, heading, reached in ((0.35, 0.0, True), (0.25, math.pi, False)):
+        at = state._replace(pose=jnp.array([goal[0] - before, goal[1], heading]))
+        _, _, _, terminated, _, info = step(jax.random.PRNGKey(1), at, jnp.array([1.0, 0.0]), params)
+        assert not bool(info["collision"]) and bool(info["success"]) == reached == bool(terminated), before
+    # Reached in the episode's last step: terminated (a true end, not bootstrapped), not truncated.
+    last = state._replace(step=params.max_steps - 1)
+    _, _, _, terminated, truncated, info = step(jax.random.PRNGKey(1), last, jnp.zeros(2), params)
+    assert bool(info["success"]) and bool(terminated) and not bool(truncated)
 
 
 def test_geodesic_approach_pays_for_progress_along_the_known_map():
@@ -458,6 +501,7 @@ def test_evaluation_mode_counts_collision_events_and_goes_on(env7):
         assert not bool(terminated)
         if bool(info["collision"]):
             np.testing.assert_allclose(s2.pose, s.pose)  # the move was refused
+            np.testing.assert_array_equal(s2.velocity, 0.0)  # and the robot stopped
         flags.append(bool(info["collision"]))
         s = s2
     assert flags == [True, True, True, False, True]

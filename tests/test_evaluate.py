@@ -250,7 +250,7 @@ def test_the_settings_record_each_classic_planners_config_and_the_code(cli_out):
     assert evaluate.classic_settings("teb,teb_1trial,runs/x")["TEB-like, 1 LM trial"]["max_trials"] == 1
 
 
-def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path):
+def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path, capsys):
     out, _ = cli_out
     other = tmp_path / "other"  # the same evaluation under another planner name stands in for a second run
     other.mkdir()
@@ -267,6 +267,13 @@ def test_merge_joins_summaries_and_episode_tables(cli_out, tmp_path):
     before = (merged / "results.csv").read_bytes()  # a second merge into the same folder: refused
     assert merge_eval.main([str(out), str(other), "--out", str(merged)]) == 2
     assert (merged / "results.csv").read_bytes() == before
+    afile = tmp_path / "notes.txt"  # an --out that is a file, or where no folder can be made: before any work
+    afile.write_text("keep me")
+    for bad, message in ((afile, f"--out: {afile} is a file, not a folder"),
+                         (Path("/proc/merged"), "--out: no folder")):
+        assert merge_eval.main([str(out), str(other), "--out", str(bad)]) == 2
+        assert message in capsys.readouterr().err
+    assert afile.read_text() == "keep me"
 
 
 def test_merge_refuses_results_of_other_settings(cli_out, tmp_path, capsys):
@@ -591,7 +598,12 @@ def test_output_paths_and_bad_values_exit_2(capsys, tmp_path):
                            "map.door_width: must exceed"),
                           (["env.robot.clearance_range=0.3"], "rewards' are not keys here): reward.safe_distance"),
                           (["env.map.size=100"], "env.map: Key 'map' not in 'PolicySettings'"),
-                          ([f"scenarios=map:{image}"], "give the map's .yaml, not its image")):
+                          ([f"scenarios=map:{image}"], "give the map's .yaml, not its image"),
+                          (["env.robot.goal_radius=12"],  # obs5's starts are 12-16 m from the goal
+                           "env.robot.goal_radius: must be below scenario obs5's start-goal distances (from 12 m)"),
+                          (["out=/proc/eval"], "out: no folder can be made in /proc"),
+                          (["env.robot.v_max=3.5"], "env.robot.v_max: 0.35 m a step"),
+                          (["env.laser.max_range=0.2"], "env.laser.max_range: must exceed env.robot.radius")):
         # (an evaluation of one short episode, should a case not be refused)
         assert evaluate.main([f"out={tmp_path / 'x'}", "scenarios=obs5", "episodes=1", "max_steps=1", *args]) == 2
         assert message in capsys.readouterr().err

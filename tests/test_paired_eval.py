@@ -91,6 +91,10 @@ def test_bad_input_is_named(tmp_path, capsys):
     assert paired_eval.main([str(first), "--scenario", "x"]) == 2
     assert "--scenario: 'x'" in capsys.readouterr().err
     assert paired_eval.main([str(tmp_path / "missing.csv")]) == 2
+    notes = tmp_path / "notes.csv"
+    notes.write_text("title,text\nx,y\n")
+    assert paired_eval.main([str(notes)]) == 2  # not a traceback
+    assert f"{notes}: not an evaluation's table (no planner, scenario, episode column)" in capsys.readouterr().err
 
 
 def test_evaluations_of_other_settings_or_maps_are_not_paired(tmp_path, capsys):

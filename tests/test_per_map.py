@@ -72,6 +72,10 @@ def test_an_evaluation_passed_twice_is_refused(tmp_path, capsys):
     with pytest.raises(per_map.InputError, match=r"episode 0 of 'A' on office is in .*episodes.csv and in"):
         per_map.read_rows([path, tmp_path], None)
     assert per_map.main([str(path), str(path)]) == 2 and "pass each evaluation once" in capsys.readouterr().err
+    results = tmp_path / "results.csv"
+    results.write_text("planner,scenario,metric,mean\nA,office,success,0.5\n")  # the other table
+    assert per_map.main([str(results)]) == 2
+    assert "not an evaluation's table (no episode column)" in capsys.readouterr().err
 
 
 def test_evaluations_of_other_settings_or_maps_are_refused(tmp_path, capsys):

@@ -708,6 +708,19 @@ def test_pool_reserve_must_fit_the_pool():
     (["ppo.learning_rate=@x"], "ppo.learning_rate: cannot read '@x'"),
     (["name=a/b"], "name: must be a folder name"),
     (["name=.."], "name: "),
+    (["name=."], "name: must be a folder name"),  # not "runs_dir/. exists"
+    (["name=" + "a" * 300], "name: File name too long"),
+    (["seed=-1"], "seed: must be in 0..4294967295"),
+    (["num_seeds=2", "seed=4294967295"], "seed: must be in 0..4294967294"),  # seed + 1 would wrap to seed 0
+    (["env.robot.goal_radius=2"], "env.robot.goal_radius"),  # stage 1's starts are 2 m from the goal
+    (["env.robot.v_max=4"], "env.robot.v_max: 0.4 m a step"),  # longer than the 0.3 m radius
+    (["env.robot.v_min=-3.5"], "env.robot.v_min: 0.35 m a step"),
+    (["env.laser.max_range=0.3"], "env.laser.max_range"),
+    (["env.laser.max_march_iters=15"], "env.laser.max_march_iters"),
+    (["env.episode_steps=30"], "env.episode_steps"),  # 3 m at 1 m/s; stages 3-7 start 4 m from the goal
+    (["env.crowd.robot_clearance=0.5"], "env.crowd.robot_clearance"),
+    (["env.stages.dynamic_speed_max=[0.6,0.6,0.6,0.6,0.6,0.6,4]"], "env.stages.dynamic_speed_max[7]"),
+    (["env.laser.num_beams=7"], "env.laser.num_beams (7)"),
     (["init_stage=3"], "init_stage: only with init_from"),
     (["init_stream=3"], "init_stream: only with init_from"),
 ])
@@ -716,6 +729,13 @@ def test_bad_cli_input_exits_2_naming_the_key(args, key, tmp_path, capsys):
     err = capsys.readouterr().err
     assert key in err
     assert not any(tmp_path.iterdir())  # nothing was written
+
+
+def test_a_runs_dir_where_no_folder_can_be_made_exits_2(capsys):
+    """/proc takes no new folders, whatever the permissions say (to root they say yes)."""
+    assert train.main(["runs_dir=/proc/holonav_runs", "name=x"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: runs_dir: ") and "/proc" in err
 
 
 def test_string_settings_keep_the_text_typed():
@@ -1118,6 +1138,11 @@ def test_resuming_a_finished_run_trains_and_compiles_nothing(cli_runs, tmp_path,
     out = capsys.readouterr().out
     assert f"resumed {run} at update {UPDATES}" in out and f"done: {UPDATES} updates" in out
     assert "compiled the training chunk" not in out
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+    # A total below what the run has done (a typo): refused, its config.yaml kept as it was.
+    assert UPDATES > TINY_CHUNK
+    assert train.main([f"resume={run}", "total_steps=256"]) == 2
+    assert f"below the {UPDATES * 256:,} steps" in capsys.readouterr().err
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
 
 

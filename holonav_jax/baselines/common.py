@@ -90,7 +90,13 @@ def squared_distances(points: jax.Array, targets: jax.Array) -> jax.Array:
 
 
 def obstacle_distance(ctx: Context, env: NavEnv, level_id: jax.Array, view: LocalView, points: jax.Array) -> jax.Array:
-    """f32[...]: metres from each point (..., 2) to the nearest scan hit or known obstacle."""
+    """f32[...]: metres from each point (..., 2) to the nearest scan hit or known obstacle.
+
+    The known map's distance is read at the cell holding the point, exact from its centre, so up to half a
+    cell diagonal (0.07 m) high elsewhere in the cell, as ROS costmaps read a cell's cost wherever in it a
+    footprint point falls (a helper measured 13 of 20,000 random points read clear of the 0.3 m radius
+    while in contact, the closest at 0.287 m); scan hits on the surfaces the robot sees bound it anyway.
+    The environment's own collision check is exact."""
     cfg = env.config
     res, size = cfg.map.resolution, cfg.map.size
     flat = points.reshape(-1, 2)

@@ -130,9 +130,11 @@ def test_forced_detour_replans_from_the_robot(env1):
     _, state = jitted.reset(env)(jax.random.PRNGKey(11), params)
     lid = int(state.level_id)
     pose, cell = _detour_pose(params, lid, 1.5)
-    # The robot was pushed off its plan after it had come some way along it.
-    assert int(state.plan.length) > 12
-    state = state._replace(pose=jnp.asarray(pose), plan_index=jnp.int32(12))
+    # The robot was pushed off its plan near its end: the point the search then finds nearest on the
+    # old plan is past `search_behind`, none of the new plan's.
+    along = int(state.plan.length) - 1
+    assert along > cfg.plan.search_behind
+    state = state._replace(pose=jnp.asarray(pose), plan_index=jnp.int32(along))
     stop = jnp.zeros(2)
 
     obs, state, _, terminated, _, info = step(jax.random.PRNGKey(0), state, stop, params)

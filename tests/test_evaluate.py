@@ -138,7 +138,9 @@ def test_a_classic_planner_sees_the_known_map_and_the_scan_but_not_the_world(nam
     and the global plan), not of the world: in the traced program of its `prepare` and one `act`, no
     level field built from the true grid (the grid, its distance field and ray table, the geodesic to
     the goal, the start scan, the spawn points) nor any of the crowd's state feeds an operation, while
-    the scan and the known grid do."""
+    the scan and the known grid do. And the known grid decides (an operation it feeds may still be
+    dead code, or multiplied by 0): a known obstacle added 0.7 m ahead of the robot, where neither map
+    has one, changes the action (the scan unchanged)."""
     import jax.numpy as jnp
 
     policy = evaluate.load_policy(name, lambda agent: evaluate.env_for(agent, STEPS))
@@ -165,6 +167,18 @@ def test_a_classic_planner_sees_the_known_map_and_the_scan_but_not_the_world(nam
     assert not any(leaves[:n_world]), [f for f, u in zip(sorted(world_fields), leaves) if u]
     assert not any(leaves[n_world:n_world + n_crowd])
     assert leaves[-2] and leaves[-1]  # the scan and the known grid
+
+    lid, res = int(state.level_id), env.config.map.resolution
+    rows, cols = np.mgrid[0:levels.known.shape[1], 0:levels.known.shape[2]]
+    ahead = np.asarray(state.pose[:2]) + 0.7 * np.array([np.cos(state.pose[2]), np.sin(state.pose[2])])
+    block = np.hypot((cols + 0.5) * res - ahead[0], (rows + 0.5) * res - ahead[1]) < 0.25  # 19 cells
+    assert block.sum() > 10 and not (block & np.asarray(levels.occupied[lid] | levels.known[lid])).any()
+    step = jax.jit(lambda ctx, seen: policy.act(ctx, planner_state, obs, state, seen)[0])  # prepare outside
+    actions = []
+    for known in (levels.known, levels.known.at[lid].set(levels.known[lid] | block)):
+        seen = params._replace(pool=params.pool._replace(levels=levels._replace(known=known)))
+        actions.append(np.asarray(step(policy.prepare(env, seen), seen)))
+    assert np.abs(actions[0] - actions[1]).max() > 1e-3, actions
 
 
 @pytest.mark.xdist_group("evaluation")
@@ -634,6 +648,23 @@ def test_episode_table_scores_outcomes_by_the_collision_allowance():
     np.testing.assert_array_equal(lenient["success"], [1, 1, 0])
     np.testing.assert_allclose(lenient["time_to_goal"], [0.3, 0.4, np.nan])
     np.testing.assert_allclose(lenient["spl"], [1.0, 1.0, 0.0], atol=1e-6)
+
+
+def test_episode_table_counts_the_jerk_of_starting_from_rest():
+    """Every episode starts at rest: the episode table puts speed 0 before the first step's. Three episodes
+    of 5 steps (dt 0.1 s): at 1 m/s from the first step (speeds 0, 1, 1, 1, 1, 1: second differences -1, 0,
+    0, 0 m/s), reaching 1 m/s in two steps (0, 0.5, 1, 1, 1, 1: 0, -0.5, 0, 0), stopping from 1 m/s in two
+    (0, 1, 0.5, 0, 0, 0: -1.5, 0, 0.5, 0). Mean |jerk| = |second difference| / dt^2 over the 4 triples:
+    25, 12.5 and 50 m/s^3 (from the first command instead of rest: 0, 25 and 25)."""
+    steps, episodes = 5, 3
+    speed = np.array([[1.0, 1.0, 1.0, 1.0, 1.0], [0.5, 1.0, 1.0, 1.0, 1.0], [1.0, 0.5, 0.0, 0.0, 0.0]]).T
+    position = np.stack([np.cumsum(speed * 0.1, axis=0), np.zeros_like(speed)], axis=-1)
+    none = np.zeros((steps, episodes), bool)
+    rec = evaluate.Record(position=position, speed=speed, collided=none, clearance=np.ones((steps, episodes)),
+                          valid=np.ones((steps, episodes), bool), reached=none,
+                          crowd=np.zeros((steps, episodes, 1, 2)), crowd_active=None, crowd_radius=None)
+    table = evaluate.episode_table(np.zeros((episodes, 3)), rec, np.ones(episodes), 0.1, 0)
+    np.testing.assert_allclose(table["mean_abs_jerk"], [25.0, 12.5, 50.0], rtol=1e-5)
 
 
 def test_planners_that_would_share_a_label_exit_2(capsys, tmp_path):

@@ -1,4 +1,5 @@
-"""The TEB-like planner's pieces against hand-computed values (its driving is checked in test_evaluate)."""
+"""The TEB-like planner's pieces against hand-computed values (its driving is checked in test_evaluate, its
+choice of band and command in test_classic_planners)."""
 
 from __future__ import annotations
 

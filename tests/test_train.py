@@ -738,6 +738,18 @@ def test_a_runs_dir_where_no_folder_can_be_made_exits_2(capsys):
     assert err.startswith("error: runs_dir: ") and "/proc" in err
 
 
+def test_a_run_folder_made_meanwhile_is_refused_not_a_traceback(tmp_path):
+    """Two runs of one name started together both pass the command line's check; the second to make the
+    folder is refused, naming the key, and leaves the first one's folder alone."""
+    run_dir = tmp_path / "race"
+    assert train._make_run_folder(run_dir) is None and run_dir.is_dir()
+    (run_dir / "config.yaml").write_text("the first run's")
+    problem = train._make_run_folder(run_dir)
+    assert problem.startswith(f"name: run folder {run_dir} was made meanwhile")
+    assert (run_dir / "config.yaml").read_text() == "the first run's"
+    assert train._make_run_folder(Path("/proc/holonav_race")).startswith("runs_dir: cannot make /proc/holonav_race")
+
+
 def test_string_settings_keep_the_text_typed():
     """YAML reads no / off as False, 1e3 as 1000.0 and 0x10 as 16: a run named `no` was a folder `False`."""
     cfg = cli.parse(TrainConfig, ["name=no", "runs_dir=1e3", "init_from=0x10", "resume=@x,y", "progress='log'"])
